@@ -1,0 +1,64 @@
+cmake_minimum_required(VERSION 3.25)
+project(firn VERSION 0.1 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+option(FIRN_NATIVE "Optimise for the build machine's CPU (-march=native)" ON)
+option(FIRN_BUILD_TESTS "Build the test suite" ON)
+
+# --- dependencies: Debian packages or cluster modules (see README) -------------------
+find_package(MPI REQUIRED COMPONENTS C CXX)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(PETSc REQUIRED IMPORTED_TARGET PETSc)
+set(HDF5_PREFER_PARALLEL TRUE)
+find_package(HDF5 REQUIRED COMPONENTS C)
+if(NOT HDF5_IS_PARALLEL)
+  message(FATAL_ERROR "Firn needs a parallel (MPI) HDF5; found a serial one at ${HDF5_INCLUDE_DIRS}. "
+                      "On Debian: apt-get install libhdf5-openmpi-dev; on a cluster: load the parallel hdf5 module.")
+endif()
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(tomlplusplus REQUIRED)
+
+# --- the solver library ---------------------------------------------------------------
+# Scene parsing (toml++ only) and output (MPI + HDF5 only) are libraries of their own, so they
+# can be built and tested without the solver.
+add_library(firn_scene src/scene.cpp)
+target_include_directories(firn_scene PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(firn_scene PUBLIC tomlplusplus::tomlplusplus)
+
+add_library(firn_io src/io.cpp)
+target_include_directories(firn_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(firn_io PUBLIC MPI::MPI_CXX hdf5::hdf5)
+
+add_library(firn_core
+  src/particles.cpp
+  src/grid.cpp
+  src/transfer.cpp
+  src/grid_update.cpp
+  src/boundary.cpp
+  src/simulation.cpp
+)
+target_include_directories(firn_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(firn_core PUBLIC firn_scene firn_io MPI::MPI_CXX PkgConfig::PETSc hdf5::hdf5
+                                       Eigen3::Eigen)
+foreach(lib firn_scene firn_io firn_core)
+  target_compile_options(${lib} PRIVATE -Wall -Wextra)
+  if(FIRN_NATIVE)
+    target_compile_options(${lib} PUBLIC -march=native)
+  endif()
+endforeach()
+
+add_executable(firn src/main.cpp)
+target_link_libraries(firn PRIVATE firn_core)
+
+# --- tests ----------------------------------------------------------------------------
+if(FIRN_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

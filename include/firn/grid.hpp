@@ -1,0 +1,103 @@
+// The background grid: a PETSc DMDA over the nodes of the (padded) domain, its ghosted local
+// and global vectors, the two halo exchanges, and who owns which node.
+//
+// Nodes are x_i = origin + i dx with origin = domain.lower - pad dx: `pad` extra nodes on each
+// side hold the stencil of particles touching a wall, so the walls can be the user's domain
+// faces. Each node carries `dof` doubles: mass, then dim momentum/velocity components, then
+// (FLIP only) dim more. Knows nothing of particles.
+#pragma once
+
+#include <petscdmda.h>
+
+#include <array>
+#include <vector>
+
+#include "firn/math.hpp"
+#include "firn/scene.hpp"
+
+namespace firn {
+
+/// A box of nodes [start, start + size) per axis, stored x fastest (PETSc's order).
+struct NodeBox {
+  std::array<PetscInt, 3> start{0, 0, 0}, size{1, 1, 1};
+  PetscInt count() const { return size[0] * size[1] * size[2]; }
+  PetscInt index(PetscInt i, PetscInt j, PetscInt k) const {
+    return ((k - start[2]) * size[1] + (j - start[1])) * size[0] + (i - start[0]);
+  }
+  bool contains(const std::array<PetscInt, 3>& n) const {
+    for (int d = 0; d < 3; ++d)
+      if (n[d] < start[d] || n[d] >= start[d] + size[d]) return false;
+    return true;
+  }
+};
+
+template <int dim>
+class Grid {
+ public:
+  /// Collective. `ghost_width` comes from the kernel; `dof` is 1 + dim (or 1 + 2 dim for FLIP).
+  Grid(MPI_Comm comm, const DomainSpec& domain, int ghost_width, int dof);
+  ~Grid();
+  Grid(const Grid&) = delete;
+  Grid& operator=(const Grid&) = delete;
+
+  // Geometry.
+  double dx() const { return dx_; }
+  double inv_dx() const { return 1.0 / dx_; }
+  const Vec<dim>& origin() const { return origin_; }
+  int pad() const { return pad_; }
+  int dof() const { return dof_; }
+  const std::array<PetscInt, 3>& nodes() const { return nodes_; }  // global, per axis
+  Vec<dim> node_position(const std::array<PetscInt, 3>& n) const;
+
+  const NodeBox& owned() const { return owned_; }
+  const NodeBox& ghosted() const { return ghosted_; }
+
+  // The step's two halo exchanges, and the arrays in between.
+  /// Zero the ghosted local vector and expose it for P2G (accumulate with +=).
+  double* begin_p2g();
+  /// Sum ghost contributions into their owners (DMLocalToGlobal, ADD_VALUES); returns the
+  /// owned array (dof per owned node) for the grid update and boundary conditions.
+  double* scatter_add();
+  /// Fill ghosts from owners (DMGlobalToLocal, INSERT_VALUES); returns the ghosted local array
+  /// for G2P (read only).
+  const double* gather();
+  /// Release the local array after G2P.
+  void end_g2p();
+
+  /// The node a particle at x belongs to (kernel's base + 1 on every axis).
+  template <class Kernel>
+  std::array<PetscInt, 3> owner_node(const double* x) const {
+    std::array<PetscInt, 3> n{0, 0, 0};
+    for (int d = 0; d < dim; ++d) n[d] = Kernel::base((x[d] - origin_[d]) / dx_) + 1;
+    return n;
+  }
+  /// Rank owning node n, or -1 if n is outside the grid.
+  int owner_rank(const std::array<PetscInt, 3>& n) const;
+  /// Process-grid coordinates of a rank, and this rank's.
+  std::array<int, 3> rank_coords(int rank) const;
+  /// Distinct neighbouring ranks (the 3^dim - 1 process-grid neighbours), without this rank.
+  const std::vector<int>& neighbours() const { return neighbours_; }
+
+  DM dm() const { return da_; }
+  ::Vec global_vector() const { return global_; }
+  MPI_Comm comm() const { return comm_; }
+  int rank() const { return rank_; }
+
+ private:
+  MPI_Comm comm_;
+  int rank_ = 0;
+  DM da_ = nullptr;
+  ::Vec local_ = nullptr, global_ = nullptr;  // PETSc vectors (firn::Vec is Eigen)
+  double* local_array_ = nullptr;
+  double* global_array_ = nullptr;
+  double dx_;
+  Vec<dim> origin_;
+  int pad_, dof_;
+  std::array<PetscInt, 3> nodes_{1, 1, 1};
+  std::array<PetscInt, 3> procs_{1, 1, 1};
+  NodeBox owned_, ghosted_;
+  std::array<std::vector<int>, 3> node_to_proc_;  // per axis: node index -> process coordinate
+  std::vector<int> neighbours_;
+};
+
+}  // namespace firn

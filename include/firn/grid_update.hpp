@@ -1,0 +1,15 @@
+// The grid update on owned nodes: momentum to velocity, plus gravity (explicit Euler).
+// The stress forces are already in the momentum (P2G adds dt f_i).
+#pragma once
+
+#include "firn/grid.hpp"
+
+namespace firn {
+
+/// `owned` holds grid.dof() doubles per owned node. On entry: mass, momentum (+ for FLIP the
+/// force impulse); on exit: mass, new velocity (+ for FLIP the old velocity). Empty nodes get
+/// zero velocity.
+template <int dim>
+void explicit_grid_update(const Grid<dim>& grid, double dt, const Vec<dim>& gravity, bool flip, double* owned);
+
+}  // namespace firn

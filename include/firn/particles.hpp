@@ -1,0 +1,82 @@
+// Particle storage: structure of arrays, one std::vector per field.
+// Knows nothing of the materials' formulas; the transfer kernels read and write the arrays.
+#pragma once
+
+#include <mpi.h>
+
+#include <cstdint>
+#include <vector>
+
+#include "firn/math.hpp"
+
+namespace firn {
+
+template <int dim>
+struct Particles {
+  static constexpr int nmat = dim * dim;
+
+  // Fields, flat: particle p's position is x[dim*p .. dim*p+dim), its F is F[nmat*p ..],
+  // column-major like Eigen's default, so Eigen::Map<Mat<dim>> reads it directly.
+  std::vector<double> x, v, C, F;
+  std::vector<double> mass;     // kg
+  std::vector<double> volume0;  // m^3, initial volume (mass / density)
+  std::vector<double> plastic;  // model's scalar plastic state (unused by elastic models)
+  std::vector<std::int32_t> material;
+  std::vector<std::uint64_t> id;
+
+  std::size_t size() const { return id.size(); }
+
+  void reserve(std::size_t n);
+  void resize(std::size_t n);
+  void clear() { resize(0); }
+
+  /// Append a particle at rest-state (F = I, C = 0).
+  void add(const Vec<dim>& position, const Vec<dim>& velocity, double m, double vol0, int mat,
+           std::uint64_t pid);
+
+  /// Remove particles whose flag is set, keeping the order of the others.
+  void remove_if(const std::vector<char>& flag);
+
+  /// Reorder: new particle q is old particle perm[q] (perm is a permutation of 0..n-1).
+  void permute(const std::vector<std::uint32_t>& perm);
+
+  // Packing for migration / IO: a particle is `packed_doubles` doubles (ints stored bitwise).
+  static constexpr int packed_doubles = 2 * dim + 2 * nmat + 3 + 2;
+  void pack(std::size_t p, double* out) const;
+  void unpack_append(const double* in);
+
+  Vec<dim> position(std::size_t p) const { return Eigen::Map<const Vec<dim>>(&x[dim * p]); }
+  Vec<dim> velocity(std::size_t p) const { return Eigen::Map<const Vec<dim>>(&v[dim * p]); }
+  Mat<dim> deformation(std::size_t p) const {
+    return Eigen::Map<const Mat<dim>>(&F[nmat * p]);
+  }
+};
+
+/// Moves particles to the ranks that own them, one message per neighbouring rank (MPI
+/// neighbourhood collectives over a distributed-graph communicator), so the cost grows with the
+/// particles that move, not with the number of ranks.
+template <int dim>
+class Migrator {
+ public:
+  /// Collective. `neighbours`: the distinct ranks particles may move to in one step (symmetric).
+  Migrator(MPI_Comm comm, const std::vector<int>& neighbours);
+  ~Migrator();
+  Migrator(const Migrator&) = delete;
+  Migrator& operator=(const Migrator&) = delete;
+
+  /// True if every destination is this rank or a neighbour (check before migrate(), collectively).
+  bool reachable(int rank) const { return rank == rank_ || (rank >= 0 && slot_[rank] >= 0); }
+
+  /// Collective over the neighbourhood: send particle p to dest[p] (this rank: stays). Every
+  /// destination must be reachable(). Arrivals are appended. Returns the number sent.
+  std::size_t migrate(Particles<dim>& particles, const std::vector<int>& dest);
+
+ private:
+  MPI_Comm graph_ = MPI_COMM_NULL;
+  int rank_ = 0;
+  std::vector<int> neighbours_;
+  std::vector<int> slot_;  // rank -> index in neighbours_, or -1
+  std::vector<double> send_, recv_;
+};
+
+}  // namespace firn

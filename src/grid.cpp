@@ -1,0 +1,140 @@
+#include "firn/grid.hpp"
+
+#include <algorithm>
+
+#include "firn/check.hpp"
+
+namespace firn {
+
+template <int dim>
+Grid<dim>::Grid(MPI_Comm comm, const DomainSpec& domain, int ghost_width, int dof)
+    : comm_(comm), dx_(domain.cell_size), pad_(ghost_width), dof_(dof) {
+  FIRN_MPI(MPI_Comm_rank(comm, &rank_));
+  for (int d = 0; d < dim; ++d) {
+    origin_[d] = domain.lower[d] - pad_ * dx_;
+    nodes_[d] = domain.cells[d] + 1 + 2 * pad_;
+  }
+  const DMBoundaryType none = DM_BOUNDARY_NONE;
+  if constexpr (dim == 2) {
+    FIRN_PETSC(DMDACreate2d(comm, none, none, DMDA_STENCIL_BOX, nodes_[0], nodes_[1], PETSC_DECIDE,
+                            PETSC_DECIDE, dof, ghost_width, nullptr, nullptr, &da_));
+  } else {
+    FIRN_PETSC(DMDACreate3d(comm, none, none, none, DMDA_STENCIL_BOX, nodes_[0], nodes_[1], nodes_[2],
+                            PETSC_DECIDE, PETSC_DECIDE, PETSC_DECIDE, dof, ghost_width, nullptr, nullptr,
+                            nullptr, &da_));
+  }
+  FIRN_PETSC(DMSetFromOptions(da_));
+  FIRN_PETSC(DMSetUp(da_));
+  FIRN_PETSC(DMCreateLocalVector(da_, &local_));
+  FIRN_PETSC(DMCreateGlobalVector(da_, &global_));
+
+  PetscInt s[3], m[3], gs[3], gm[3], P[3];
+  FIRN_PETSC(DMDAGetCorners(da_, &s[0], &s[1], &s[2], &m[0], &m[1], &m[2]));
+  FIRN_PETSC(DMDAGetGhostCorners(da_, &gs[0], &gs[1], &gs[2], &gm[0], &gm[1], &gm[2]));
+  FIRN_PETSC(DMDAGetInfo(da_, nullptr, nullptr, nullptr, nullptr, &P[0], &P[1], &P[2], nullptr, nullptr,
+                         nullptr, nullptr, nullptr, nullptr));
+  for (int d = 0; d < 3; ++d) {
+    owned_.start[d] = s[d];
+    owned_.size[d] = m[d];
+    ghosted_.start[d] = gs[d];
+    ghosted_.size[d] = gm[d];
+    procs_[d] = d < dim ? P[d] : 1;
+  }
+
+  // Per axis, which process coordinate owns each node: O(1) owner lookup for any particle.
+  const PetscInt* ranges[3] = {nullptr, nullptr, nullptr};
+  FIRN_PETSC(DMDAGetOwnershipRanges(da_, &ranges[0], &ranges[1], dim == 3 ? &ranges[2] : nullptr));
+  for (int d = 0; d < dim; ++d) {
+    node_to_proc_[d].resize(nodes_[d]);
+    PetscInt n = 0;
+    for (int p = 0; p < procs_[d]; ++p)
+      for (PetscInt k = 0; k < ranges[d][p]; ++k) node_to_proc_[d][n++] = p;
+  }
+  for (int d = dim; d < 3; ++d) node_to_proc_[d].assign(1, 0);
+
+  // Process-grid neighbours (PETSc numbers ranks x fastest).
+  const std::array<int, 3> me = rank_coords(rank_);
+  for (int dk = -1; dk <= 1; ++dk)
+    for (int dj = -1; dj <= 1; ++dj)
+      for (int di = -1; di <= 1; ++di) {
+        const std::array<int, 3> c{me[0] + di, me[1] + dj, me[2] + dk};
+        bool inside = true;
+        for (int d = 0; d < 3; ++d) inside = inside && c[d] >= 0 && c[d] < procs_[d];
+        if (!inside) continue;
+        const int r = c[0] + procs_[0] * (c[1] + procs_[1] * c[2]);
+        if (r != rank_ && std::find(neighbours_.begin(), neighbours_.end(), r) == neighbours_.end())
+          neighbours_.push_back(r);
+      }
+  std::sort(neighbours_.begin(), neighbours_.end());
+}
+
+template <int dim>
+Grid<dim>::~Grid() {
+  // Destructors must not throw: errors here are reported by PETSc itself.
+  if (local_array_) VecRestoreArray(local_, &local_array_);
+  if (global_array_) VecRestoreArray(global_, &global_array_);
+  VecDestroy(&local_);
+  VecDestroy(&global_);
+  DMDestroy(&da_);
+}
+
+template <int dim>
+Vec<dim> Grid<dim>::node_position(const std::array<PetscInt, 3>& n) const {
+  Vec<dim> x;
+  for (int d = 0; d < dim; ++d) x[d] = origin_[d] + n[d] * dx_;
+  return x;
+}
+
+template <int dim>
+int Grid<dim>::owner_rank(const std::array<PetscInt, 3>& n) const {
+  std::array<int, 3> c{0, 0, 0};
+  for (int d = 0; d < dim; ++d) {
+    if (n[d] < 0 || n[d] >= nodes_[d]) return -1;
+    c[d] = node_to_proc_[d][n[d]];
+  }
+  return c[0] + procs_[0] * (c[1] + procs_[1] * c[2]);
+}
+
+template <int dim>
+std::array<int, 3> Grid<dim>::rank_coords(int rank) const {
+  return {rank % procs_[0], (rank / procs_[0]) % procs_[1], rank / (procs_[0] * procs_[1])};
+}
+
+template <int dim>
+double* Grid<dim>::begin_p2g() {
+  FIRN_PETSC(VecZeroEntries(local_));
+  FIRN_PETSC(VecGetArray(local_, &local_array_));
+  return local_array_;
+}
+
+template <int dim>
+double* Grid<dim>::scatter_add() {
+  FIRN_PETSC(VecRestoreArray(local_, &local_array_));
+  local_array_ = nullptr;
+  FIRN_PETSC(VecZeroEntries(global_));
+  FIRN_PETSC(DMLocalToGlobalBegin(da_, local_, ADD_VALUES, global_));
+  FIRN_PETSC(DMLocalToGlobalEnd(da_, local_, ADD_VALUES, global_));
+  FIRN_PETSC(VecGetArray(global_, &global_array_));
+  return global_array_;
+}
+
+template <int dim>
+const double* Grid<dim>::gather() {
+  FIRN_PETSC(VecRestoreArray(global_, &global_array_));
+  global_array_ = nullptr;
+  FIRN_PETSC(DMGlobalToLocalBegin(da_, global_, INSERT_VALUES, local_));
+  FIRN_PETSC(DMGlobalToLocalEnd(da_, global_, INSERT_VALUES, local_));
+  FIRN_PETSC(VecGetArray(local_, &local_array_));
+  return local_array_;
+}
+
+template <int dim>
+void Grid<dim>::end_g2p() {
+  FIRN_PETSC(VecRestoreArray(local_, &local_array_));
+  local_array_ = nullptr;
+}
+
+template class Grid<2>;
+template class Grid<3>;
+
+}  // namespace firn

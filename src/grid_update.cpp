@@ -1,0 +1,32 @@
+#include "firn/grid_update.hpp"
+
+namespace firn {
+
+template <int dim>
+void explicit_grid_update(const Grid<dim>& grid, double dt, const Vec<dim>& gravity, bool flip, double* owned) {
+  const int dof = grid.dof();
+  const PetscInt n = grid.owned().count();
+  for (PetscInt k = 0; k < n; ++k) {
+    double* node = owned + std::ptrdiff_t(k) * dof;
+    const double m = node[0];
+    Eigen::Map<Vec<dim>> v(node + 1);
+    if (m <= 0) {
+      v.setZero();
+      if (flip) Eigen::Map<Vec<dim>>(node + 1 + dim).setZero();
+      continue;
+    }
+    const Vec<dim> momentum = v;
+    if (flip) {
+      Eigen::Map<Vec<dim>> slot(node + 1 + dim);  // force impulse in, old velocity out
+      v = (momentum + slot) / m + dt * gravity;
+      slot = momentum / m;
+    } else {
+      v = momentum / m + dt * gravity;
+    }
+  }
+}
+
+template void explicit_grid_update<2>(const Grid<2>&, double, const Vec<2>&, bool, double*);
+template void explicit_grid_update<3>(const Grid<3>&, double, const Vec<3>&, bool, double*);
+
+}  // namespace firn

@@ -1,0 +1,596 @@
+// Output: per-frame particle HDF5 files written collectively with MPI-IO, the XDMF 2 index
+// that ParaView opens, and diagnostics.csv. See io.hpp for the contract.
+//
+// Error policy: every HDF5 and MPI call is checked and a failure becomes a
+// std::runtime_error naming the file and the call. Steps that only some ranks perform (rank
+// 0's mkdir, rename, XDMF and CSV writes) and local argument checks are followed by an
+// agreement step (agree_or_throw) so that every rank throws the same message instead of the
+// others hanging in the next collective call.
+#include "firn/io.hpp"
+
+#include <hdf5.h>
+#include <sys/stat.h>
+#include <unistd.h>
+#ifdef __linux__
+#include <sys/vfs.h>
+#endif
+
+#include <algorithm>
+#include <cerrno>
+#include <climits>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <numeric>
+#include <sstream>
+#include <stdexcept>
+#include <system_error>
+
+namespace firn {
+namespace {
+
+namespace fs = std::filesystem;
+
+// ---------------------------------------------------------------------------------------
+// MPI helpers
+
+void check_mpi(int rc, const char* call, const std::string& context) {
+  if (rc == MPI_SUCCESS) return;
+  char text[MPI_MAX_ERROR_STRING];
+  int len = 0;
+  MPI_Error_string(rc, text, &len);
+  throw std::runtime_error(context + ": " + call + " failed: " + std::string(text, len));
+}
+
+int comm_rank(MPI_Comm comm) {
+  int rank = 0;
+  check_mpi(MPI_Comm_rank(comm, &rank), "MPI_Comm_rank", "firn::Output");
+  return rank;
+}
+
+/// Broadcasts `text` from `root` (length first, so other ranks need not know it).
+std::string bcast_string(MPI_Comm comm, std::string text, int root, const std::string& context) {
+  unsigned long long len = text.size();
+  check_mpi(MPI_Bcast(&len, 1, MPI_UNSIGNED_LONG_LONG, root, comm), "MPI_Bcast", context);
+  text.resize(len);
+  if (len > 0) {
+    check_mpi(MPI_Bcast(text.data(), static_cast<int>(len), MPI_CHAR, root, comm), "MPI_Bcast",
+              context);
+  }
+  return text;
+}
+
+/// Collective. If any rank has a non-empty `local_error`, every rank throws the message of
+/// the lowest such rank. This turns a one-rank failure into a consistent exception.
+void agree_or_throw(MPI_Comm comm, const std::string& local_error, const std::string& context) {
+  const int rank = comm_rank(comm);
+  int mine = local_error.empty() ? INT_MAX : rank;
+  int first = INT_MAX;
+  check_mpi(MPI_Allreduce(&mine, &first, 1, MPI_INT, MPI_MIN, comm), "MPI_Allreduce", context);
+  if (first == INT_MAX) return;
+  std::string message = bcast_string(comm, local_error, first, context);
+  if (first != 0) message += " (on rank " + std::to_string(first) + ")";
+  throw std::runtime_error(message);
+}
+
+/// Runs `body`, converting an exception into an error string for agree_or_throw.
+template <class F>
+std::string capture_error(F&& body) {
+  try {
+    body();
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+  return {};
+}
+
+// ---------------------------------------------------------------------------------------
+// HDF5 helpers
+
+/// Silences HDF5's automatic error-stack printing for a scope; we report errors ourselves.
+class QuietHdf5 {
+ public:
+  QuietHdf5() {
+    H5Eget_auto2(H5E_DEFAULT, &func_, &data_);
+    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+  }
+  ~QuietHdf5() { H5Eset_auto2(H5E_DEFAULT, func_, data_); }
+  QuietHdf5(const QuietHdf5&) = delete;
+  QuietHdf5& operator=(const QuietHdf5&) = delete;
+
+ private:
+  H5E_auto2_t func_ = nullptr;
+  void* data_ = nullptr;
+};
+
+/// The innermost entries of HDF5's error stack, for a readable message; clears the stack.
+std::string hdf5_error_details() {
+  struct Walk {
+    std::string text;
+    int count = 0;
+  } walk;
+  auto visit = [](unsigned, const H5E_error2_t* err, void* data) -> herr_t {
+    auto* w = static_cast<Walk*>(data);
+    if (w->count++ < 2 && err->desc != nullptr) {
+      w->text += w->text.empty() ? "" : "; ";
+      w->text += std::string(err->func_name ? err->func_name : "?") + ": " + err->desc;
+    }
+    return 0;
+  };
+  H5Ewalk2(H5E_DEFAULT, H5E_WALK_UPWARD, visit, &walk);
+  H5Eclear2(H5E_DEFAULT);
+  return walk.text.empty() ? std::string() : " (" + walk.text + ")";
+}
+
+/// Checks an HDF5 return value (hid_t or herr_t: negative means failure).
+template <class T>
+T h5(T rc, const char* call, const std::string& file) {
+  if (rc < 0) throw std::runtime_error(file + ": " + call + " failed" + hdf5_error_details());
+  return rc;
+}
+
+/// Owns an HDF5 identifier. close() reports failures (which matter for the file: that is
+/// when buffered data reach the disk); the destructor is the unwinding path and ignores them.
+class H5Id {
+ public:
+  using Closer = herr_t (*)(hid_t);
+  H5Id(hid_t id, Closer closer) : id_(id), closer_(closer) {}
+  ~H5Id() {
+    if (id_ >= 0) closer_(id_);
+  }
+  H5Id(const H5Id&) = delete;
+  H5Id& operator=(const H5Id&) = delete;
+  hid_t get() const { return id_; }
+  void close(const char* call, const std::string& file) {
+    const hid_t id = id_;
+    id_ = -1;
+    h5(closer_(id), call, file);
+  }
+
+ private:
+  hid_t id_;
+  Closer closer_;
+};
+
+hid_t native_type(ParticleField::Type type) {
+  switch (type) {
+    case ParticleField::Type::f64: return H5T_NATIVE_DOUBLE;
+    case ParticleField::Type::i32: return H5T_NATIVE_INT32;
+    case ParticleField::Type::u64: return H5T_NATIVE_UINT64;
+  }
+  throw std::logic_error("unknown ParticleField::Type");
+}
+
+/// This rank's rows [offset, offset + n_local) of a dataset with n_total rows.
+struct Slab {
+  hsize_t offset = 0, n_local = 0, n_total = 0;
+};
+
+/// Creates /group/name of shape (n_total, shape...) and writes this rank's slab with the
+/// collective transfer list `dxpl`. Every rank must call it, also those with no rows, which
+/// select nothing in both dataspaces: collective I/O needs every rank in H5Dwrite.
+void write_dataset(hid_t group, hid_t dxpl, const std::string& file, const std::string& name,
+                   hid_t type, const std::vector<unsigned long long>& shape, const Slab& slab,
+                   const void* data) {
+  std::vector<hsize_t> dims{slab.n_total}, local{slab.n_local}, start{slab.offset};
+  for (auto extent : shape) {
+    dims.push_back(extent);
+    local.push_back(extent);
+    start.push_back(0);
+  }
+  const int rank = static_cast<int>(dims.size());
+  const std::string what = file + ":/particles/" + name;
+
+  H5Id file_space(h5(H5Screate_simple(rank, dims.data(), nullptr), "H5Screate_simple", what),
+                  H5Sclose);
+  H5Id dataset(h5(H5Dcreate2(group, name.c_str(), type, file_space.get(), H5P_DEFAULT,
+                             H5P_DEFAULT, H5P_DEFAULT),
+                  "H5Dcreate2", what),
+               H5Dclose);
+  H5Id mem_space(h5(H5Screate_simple(rank, local.data(), nullptr), "H5Screate_simple", what),
+                 H5Sclose);
+  if (slab.n_local > 0) {
+    h5(H5Sselect_hyperslab(file_space.get(), H5S_SELECT_SET, start.data(), nullptr,
+                           local.data(), nullptr),
+       "H5Sselect_hyperslab", what);
+  } else {
+    h5(H5Sselect_none(file_space.get()), "H5Sselect_none", what);
+    h5(H5Sselect_none(mem_space.get()), "H5Sselect_none", what);
+  }
+  // A dataset with no rows at all has no storage: H5Dwrite would fail on its undefined
+  // address. n_total is the same on every rank, so all skip it together.
+  if (slab.n_total == 0) {
+    dataset.close("H5Dclose", what);
+    return;
+  }
+  // An empty local array may have a null data(); HDF5 wants a buffer even for no elements.
+  static const double dummy = 0;
+  const void* buffer = data != nullptr ? data : &dummy;
+  h5(H5Dwrite(dataset.get(), type, mem_space.get(), file_space.get(), dxpl, buffer), "H5Dwrite",
+     what);
+  dataset.close("H5Dclose", what);
+}
+
+/// Scalar attribute on `object`; collective in parallel HDF5 (same value on every rank).
+void write_attribute(hid_t object, const char* name, hid_t type, const void* value,
+                     const std::string& file) {
+  const std::string what = file + ": attribute " + name;
+  H5Id space(h5(H5Screate(H5S_SCALAR), "H5Screate", what), H5Sclose);
+  H5Id attribute(h5(H5Acreate2(object, name, type, space.get(), H5P_DEFAULT, H5P_DEFAULT),
+                    "H5Acreate2", what),
+                 H5Aclose);
+  h5(H5Awrite(attribute.get(), type, value), "H5Awrite", what);
+  attribute.close("H5Aclose", what);
+}
+
+// ---------------------------------------------------------------------------------------
+// Frame contents and validation
+
+/// Name of the connectivity dataset XDMF's Polyvertex topology points at (not a user field).
+constexpr const char* kConnectivity = "connectivity";
+
+std::string frame_file_name(int frame) {
+  char name[64];
+  std::snprintf(name, sizeof name, "particles_%06d.h5", frame);
+  return name;
+}
+
+const char* type_name(ParticleField::Type type) {
+  switch (type) {
+    case ParticleField::Type::f64: return "f64";
+    case ParticleField::Type::i32: return "i32";
+    case ParticleField::Type::u64: return "u64";
+  }
+  return "?";
+}
+
+/// Everything that must be identical on all ranks for the collective write to be valid.
+std::string write_signature(int frame, long step, double time,
+                            const std::vector<ParticleField>& fields) {
+  std::ostringstream s;
+  char time_hex[64];
+  std::snprintf(time_hex, sizeof time_hex, "%a", time);
+  s << "frame " << frame << ", step " << step << ", time " << time_hex << ", fields";
+  for (const auto& f : fields) {
+    s << ' ' << f.name << ':' << type_name(f.type) << '[';
+    for (std::size_t i = 0; i < f.shape.size(); ++i) s << (i ? "," : "") << f.shape[i];
+    s << ']';
+  }
+  return s.str();
+}
+
+/// Local checks of the arguments; returns an error message or "".
+std::string validate_fields(const std::vector<ParticleField>& fields, std::size_t n_local,
+                            int dim, const std::string& file) {
+  bool has_position = false;
+  for (std::size_t i = 0; i < fields.size(); ++i) {
+    const auto& f = fields[i];
+    const std::string where = file + ": field '" + f.name + "'";
+    if (f.name.empty() || f.name.find('/') != std::string::npos || f.name == "." ||
+        f.name == kConnectivity) {
+      return where + ": invalid or reserved dataset name";
+    }
+    for (std::size_t j = 0; j < i; ++j) {
+      if (fields[j].name == f.name) return where + ": given twice";
+    }
+    for (auto extent : f.shape) {
+      if (extent == 0) return where + ": zero extent in per-particle shape";
+    }
+    if (n_local > 0 && f.data == nullptr) return where + ": null data for a non-empty rank";
+    if (f.name == "position") {
+      has_position = true;
+      if (f.type != ParticleField::Type::f64 || f.shape.size() != 1 ||
+          f.shape[0] != static_cast<unsigned long long>(dim)) {
+        return where + ": must be f64 of shape {" + std::to_string(dim) + "}";
+      }
+    }
+  }
+  return has_position ? std::string() : file + ": no 'position' field";
+}
+
+// ---------------------------------------------------------------------------------------
+// XDMF
+
+/// XDMF 2 attribute type and the per-particle extents its DataItem declares. Verified with
+/// ParaView 5.11's XDMFReader: Scalar {}, Vector {dim} (2-D padded to 3 components) and
+/// Tensor {3,3} are read as such; for any other shape (e.g. a 2-D stress {2,2}) it splits
+/// "N 2 2" into 2N tuples, so those are declared as a Matrix "N 4" (the same values in the
+/// same order), which it reads as N tuples of 4 components.
+struct XdmfAttribute {
+  const char* type;
+  std::vector<unsigned long long> extents;
+};
+
+XdmfAttribute xdmf_attribute(const std::vector<unsigned long long>& shape, int dim) {
+  if (shape.empty()) return {"Scalar", {}};
+  if (shape.size() == 1 && shape[0] == static_cast<unsigned long long>(dim)) {
+    return {"Vector", shape};
+  }
+  if (shape == std::vector<unsigned long long>{3, 3}) return {"Tensor", shape};
+  unsigned long long components = 1;
+  for (auto extent : shape) components *= extent;
+  return {"Matrix", {components}};
+}
+
+std::string xdmf_number_type(ParticleField::Type type) {
+  switch (type) {
+    case ParticleField::Type::f64: return R"(NumberType="Float" Precision="8")";
+    case ParticleField::Type::i32: return R"(NumberType="Int" Precision="4")";
+    // XDMF 2 readers have no 64-bit unsigned type ("UInt" 8 comes out as saturated 32-bit
+    // values in ParaView). Declared as signed 64-bit, the HDF5 library converts on read:
+    // exact for values below 2^63, which ids are in practice. The file itself stays uint64.
+    case ParticleField::Type::u64: return R"(NumberType="Int" Precision="8")";
+  }
+  return "";
+}
+
+std::string xdmf_dimensions(unsigned long long n, const std::vector<unsigned long long>& shape) {
+  std::string dims = std::to_string(n);
+  for (auto extent : shape) dims += " " + std::to_string(extent);
+  return dims;
+}
+
+std::string xdmf_data_item(const std::string& file, const std::string& dataset,
+                           unsigned long long n, const std::vector<unsigned long long>& shape,
+                           const std::string& number_type) {
+  return "<DataItem Dimensions=\"" + xdmf_dimensions(n, shape) + "\" " + number_type +
+         " Format=\"HDF\">" + file + ":/particles/" + dataset + "</DataItem>";
+}
+
+void write_text_file_atomically(const fs::path& path, const std::string& text) {
+  const fs::path tmp = path.string() + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::trunc);
+    if (!out) throw std::runtime_error(tmp.string() + ": cannot open for writing: " +
+                                       std::strerror(errno));
+    out << text;
+    out.close();
+    if (!out) throw std::runtime_error(tmp.string() + ": write failed");
+  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+    throw std::runtime_error(path.string() + ": rename from " + tmp.string() +
+                             " failed: " + std::strerror(errno));
+  }
+}
+
+bool on_pseudo_filesystem(const std::string& path) {
+#ifdef __linux__
+  struct statfs fs_info;
+  if (::statfs(path.c_str(), &fs_info) != 0) return false;
+  constexpr long kProcMagic = 0x9fa0, kSysfsMagic = 0x62656572;
+  return fs_info.f_type == kProcMagic || fs_info.f_type == kSysfsMagic;
+#else
+  (void)path;
+  return false;
+#endif
+}
+
+/// Collective: writes one complete frame file at `path` (`file` names it in messages).
+void write_frame_file(MPI_Comm comm, int dim, const std::string& path, const std::string& file,
+                      long step, double time, const Slab& slab,
+                      const std::vector<ParticleField>& fields) {
+  H5Id fapl(h5(H5Pcreate(H5P_FILE_ACCESS), "H5Pcreate(FILE_ACCESS)", file), H5Pclose);
+  h5(H5Pset_fapl_mpio(fapl.get(), comm, MPI_INFO_NULL), "H5Pset_fapl_mpio", file);
+  H5Id dxpl(h5(H5Pcreate(H5P_DATASET_XFER), "H5Pcreate(DATASET_XFER)", file), H5Pclose);
+  h5(H5Pset_dxpl_mpio(dxpl.get(), H5FD_MPIO_COLLECTIVE), "H5Pset_dxpl_mpio", file);
+
+  H5Id h5file(h5(H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl.get()), "H5Fcreate",
+                 path),
+              H5Fclose);
+  const std::int64_t step64 = step;
+  const std::int32_t dim32 = dim;
+  const std::uint64_t particles = slab.n_total;
+  write_attribute(h5file.get(), "time", H5T_NATIVE_DOUBLE, &time, file);
+  write_attribute(h5file.get(), "step", H5T_NATIVE_INT64, &step64, file);
+  write_attribute(h5file.get(), "dim", H5T_NATIVE_INT32, &dim32, file);
+  write_attribute(h5file.get(), "particles", H5T_NATIVE_UINT64, &particles, file);
+
+  H5Id group(h5(H5Gcreate2(h5file.get(), "particles", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT),
+                "H5Gcreate2(/particles)", file),
+             H5Gclose);
+  for (const auto& f : fields) {
+    write_dataset(group.get(), dxpl.get(), file, f.name, native_type(f.type), f.shape, slab,
+                  f.data);
+  }
+  // Polyvertex connectivity 0..N-1: ParaView's readers draw no points without it.
+  std::vector<std::int64_t> connectivity(slab.n_local);
+  std::iota(connectivity.begin(), connectivity.end(), static_cast<std::int64_t>(slab.offset));
+  write_dataset(group.get(), dxpl.get(), file, kConnectivity, H5T_NATIVE_INT64, {}, slab,
+                connectivity.data());
+  group.close("H5Gclose", file);
+  h5file.close("H5Fclose", file);
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------
+
+void check_output_directory(const std::string& directory) {
+  auto fail = [&](const std::string& why) {
+    throw std::runtime_error("output directory " + directory + ": " + why);
+  };
+  if (directory.empty()) fail("empty path");
+
+  // Walk up lexically to the nearest existing ancestor (the directory itself if it exists).
+  fs::path probe = directory;
+  bool is_target = true;
+  for (;;) {
+    const std::string name = probe.empty() ? "." : probe.string();
+    struct stat info;
+    if (::stat(name.c_str(), &info) == 0) {
+      const std::string who = is_target ? std::string("it") : name;
+      if (!S_ISDIR(info.st_mode)) fail(who + " exists and is not a directory");
+      if (::access(name.c_str(), W_OK | X_OK) != 0) {
+        fail(who + " is not writable: " + std::strerror(errno));
+      }
+      // Root passes access() on /proc and /sys, where nothing can be created.
+      if (on_pseudo_filesystem(name)) fail(who + " is on a proc/sys pseudo-filesystem");
+      return;
+    }
+    // ENOTDIR: a component is a regular file; keep walking up to report which.
+    if (errno != ENOENT && errno != ENOTDIR) {
+      fail("cannot access " + name + ": " + std::strerror(errno));
+    }
+    const fs::path parent = probe.parent_path();
+    if (probe.empty() || parent == probe) fail("no existing ancestor");
+    probe = parent;
+    is_target = false;
+  }
+}
+
+Output::Output(MPI_Comm comm, std::string directory, int dim)
+    : comm_(comm), directory_(std::move(directory)), dim_(dim) {
+  rank_ = comm_rank(comm_);
+  const std::string context = "output directory " + directory_;
+  if (dim_ != 2 && dim_ != 3) {
+    throw std::invalid_argument(context + ": dim must be 2 or 3, not " + std::to_string(dim_));
+  }
+  std::string error;
+  if (rank_ == 0) {
+    error = capture_error([&] {
+      std::error_code ec;
+      fs::create_directories(directory_, ec);
+      if (ec) throw std::runtime_error(context + ": cannot create: " + ec.message());
+      const fs::path csv = fs::path(directory_) / "diagnostics.csv";
+      diagnostics_.open(csv, std::ios::trunc);
+      if (!diagnostics_) {
+        throw std::runtime_error(csv.string() + ": cannot open for writing: " +
+                                 std::strerror(errno));
+      }
+      diagnostics_ << "step,time,dt,particles,mass,momentum_x,momentum_y"
+                   << (dim_ == 3 ? ",momentum_z" : "")
+                   << ",kinetic_energy,elastic_energy,gravitational_energy,max_speed,imbalance,"
+                      "wall_seconds\n";
+      diagnostics_.flush();
+      if (!diagnostics_) throw std::runtime_error(csv.string() + ": write failed");
+    });
+  }
+  agree_or_throw(comm_, error, context);
+}
+
+Output::~Output() = default;
+
+void Output::write_particles(int frame, long step, double time, std::size_t n_local,
+                             const std::vector<ParticleField>& fields) {
+  const std::string name = frame_file_name(frame);
+  const fs::path final_path = fs::path(directory_) / name;
+  const fs::path tmp_path = final_path.string() + ".tmp";
+  const std::string file = final_path.string();
+
+  // 1. Arguments: local checks, then the same frame/step/time/fields on every rank (a
+  //    mismatch would otherwise hang or corrupt the collective write).
+  std::string error = validate_fields(fields, n_local, dim_, file);
+  const std::string signature = write_signature(frame, step, time, fields);
+  const std::string reference = bcast_string(comm_, signature, 0, file);
+  if (error.empty() && signature != reference) {
+    error = file + ": arguments differ between ranks: rank " + std::to_string(rank_) + " has " +
+            signature + "; rank 0 has " + reference;
+  }
+  agree_or_throw(comm_, error, file);
+
+  // 2. This rank's rows: offset = sum of n_local over lower ranks.
+  Slab slab;
+  unsigned long long local = n_local, offset = 0, total = 0;
+  check_mpi(MPI_Exscan(&local, &offset, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, comm_), "MPI_Exscan",
+            file);
+  if (rank_ == 0) offset = 0;  // MPI leaves rank 0's Exscan result undefined
+  check_mpi(MPI_Allreduce(&local, &total, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, comm_),
+            "MPI_Allreduce", file);
+  slab.offset = offset;
+  slab.n_local = local;
+  slab.n_total = total;
+
+  // 3. Collective write under the temporary name. HDF5 failures here are normally
+  //    collective themselves (file creation, metadata), so all ranks reach agree_or_throw.
+  error = capture_error([&] {
+    QuietHdf5 quiet;
+    write_frame_file(comm_, dim_, tmp_path.string(), file, step, time, slab, fields);
+  });
+  agree_or_throw(comm_, error, file);
+
+  // 4. Only a complete, closed file gets the final name; then the index is rewritten.
+  check_mpi(MPI_Barrier(comm_), "MPI_Barrier", file);
+  Frame entry{frame, time, total, step, fields};
+  for (auto& f : entry.fields) f.data = nullptr;  // the caller's buffers are not ours to keep
+  frames_.erase(std::remove_if(frames_.begin(), frames_.end(),
+                               [&](const Frame& f) { return f.frame == frame; }),
+                frames_.end());
+  frames_.push_back(entry);
+  std::stable_sort(frames_.begin(), frames_.end(), [](const Frame& a, const Frame& b) {
+    return a.time < b.time || (a.time == b.time && a.frame < b.frame);
+  });
+  last_fields_ = entry.fields;
+  if (rank_ == 0) {
+    error = capture_error([&] {
+      if (std::rename(tmp_path.c_str(), final_path.c_str()) != 0) {
+        throw std::runtime_error(file + ": rename from " + tmp_path.string() +
+                                 " failed: " + std::strerror(errno));
+      }
+      write_xdmf();
+    });
+  }
+  agree_or_throw(comm_, error, file);
+}
+
+void Output::write_xdmf() {
+  std::ostringstream x;
+  x.precision(17);
+  x << "<?xml version=\"1.0\" ?>\n"
+    << "<!DOCTYPE Xdmf SYSTEM \"Xdmf.dtd\" []>\n"
+    << "<Xdmf Version=\"2.0\">\n"
+    << "  <Domain>\n"
+    << "    <Grid Name=\"particles\" GridType=\"Collection\" CollectionType=\"Temporal\">\n";
+  for (const auto& f : frames_) {
+    const std::string h5 = frame_file_name(f.frame);
+    const unsigned long long n = f.n_total;
+    x << "      <Grid Name=\"frame_" << f.frame << "\" GridType=\"Uniform\">\n"
+      << "        <Time Value=\"" << f.time << "\"/>\n"
+      << "        <Topology TopologyType=\"Polyvertex\" NumberOfElements=\"" << n
+      << "\" NodesPerElement=\"1\">\n"
+      << "          "
+      << xdmf_data_item(h5, kConnectivity, n, {}, R"(NumberType="Int" Precision="8")") << "\n"
+      << "        </Topology>\n"
+      << "        <Geometry GeometryType=\"" << (dim_ == 3 ? "XYZ" : "XY") << "\">\n"
+      << "          "
+      << xdmf_data_item(h5, "position", n, {static_cast<unsigned long long>(dim_)},
+                        xdmf_number_type(ParticleField::Type::f64))
+      << "\n"
+      << "        </Geometry>\n";
+    for (const auto& field : f.fields) {
+      if (field.name == "position") continue;
+      const XdmfAttribute attribute = xdmf_attribute(field.shape, dim_);
+      x << "        <Attribute Name=\"" << field.name << "\" AttributeType=\"" << attribute.type
+        << "\" Center=\"Node\">\n"
+        << "          "
+        << xdmf_data_item(h5, field.name, n, attribute.extents, xdmf_number_type(field.type))
+        << "\n"
+        << "        </Attribute>\n";
+    }
+    x << "      </Grid>\n";
+  }
+  x << "    </Grid>\n"
+    << "  </Domain>\n"
+    << "</Xdmf>\n";
+  write_text_file_atomically(fs::path(directory_) / "particles.xmf", x.str());
+}
+
+void Output::append_diagnostics(const DiagnosticsRow& row) {
+  if (rank_ != 0) return;
+  // %.17g round-trips every double exactly.
+  char line[1024];
+  int len = std::snprintf(line, sizeof line, "%ld,%.17g,%.17g,%llu,%.17g,%.17g,%.17g", row.step,
+                          row.time, row.dt, row.particles, row.mass, row.momentum[0],
+                          row.momentum[1]);
+  if (dim_ == 3) len += std::snprintf(line + len, sizeof line - len, ",%.17g", row.momentum[2]);
+  std::snprintf(line + len, sizeof line - len, ",%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n",
+                row.kinetic, row.elastic, row.gravitational, row.max_speed, row.imbalance,
+                row.wall_seconds);
+  diagnostics_ << line;
+  diagnostics_.flush();
+  if (!diagnostics_) {
+    throw std::runtime_error((fs::path(directory_) / "diagnostics.csv").string() +
+                             ": write failed");
+  }
+}
+
+}  // namespace firn

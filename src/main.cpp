@@ -1,0 +1,181 @@
+// firn SCENE.toml [--set KEY=VALUE]... [--output DIR] [--check] [PETSc options]
+//
+// Rank 0 reads and validates the scene; every rank parses the same text (after the overrides),
+// so all ranks agree on the scene without broadcasting structs. Bad input stops every rank with
+// exit status 1 before anything is written.
+#include <petscsys.h>
+
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "firn/check.hpp"
+#include "firn/io.hpp"
+#include "firn/scene.hpp"
+#include "firn/simulation.hpp"
+
+namespace {
+
+const char* usage =
+    "usage: firn SCENE.toml [--set KEY=VALUE]... [--output DIR] [--check] [PETSc options]\n"
+    "  --set KEY=VALUE  override a scene key with a TOML value (e.g. --set time.end=0.2,\n"
+    "                   --set bodies.0.upper=[0.2,0.4]); validated like the file\n"
+    "  --output DIR     write output to DIR (same as --set output.directory=\"DIR\")\n"
+    "  --check          validate the scene, print particles, grid, memory and first dt, exit\n"
+    "  -OPTION [VALUE]  PETSc options, e.g. -log_view; an unknown option is an error\n";
+
+struct Arguments {
+  std::string scene;
+  std::vector<std::string> overrides;
+  std::string output;
+  bool check = false, help = false;
+  std::vector<std::string> petsc;  // argv[0] and PETSc's options, for PetscInitialize
+  std::string error;
+};
+
+/// Split the command line: firn's own flags start with "--", PETSc options with "-" (a
+/// following word not starting with "-" is the option's value), the first other word is the scene.
+Arguments parse_arguments(int argc, char** argv) {
+  Arguments a;
+  a.petsc.push_back(argv[0]);
+  for (int i = 1; i < argc; ++i) {
+    const std::string arg = argv[i];
+    auto value = [&](const std::string& flag) -> std::string {
+      if (arg.size() > flag.size() && arg[flag.size()] == '=') return arg.substr(flag.size() + 1);
+      if (i + 1 < argc) return argv[++i];
+      a.error = flag + " needs a value";
+      return "";
+    };
+    if (arg == "--help" || arg == "-h" || arg == "-help") {
+      a.help = true;
+    } else if (arg == "--check") {
+      a.check = true;
+    } else if (arg.rfind("--set", 0) == 0 && (arg.size() == 5 || arg[5] == '=')) {
+      a.overrides.push_back(value("--set"));
+    } else if (arg.rfind("--output", 0) == 0 && (arg.size() == 8 || arg[8] == '=')) {
+      a.output = value("--output");
+    } else if (arg.rfind("--", 0) == 0) {
+      a.error = "unknown flag " + arg + " (allowed: --set, --output, --check, --help)";
+    } else if (arg.size() > 1 && arg[0] == '-') {
+      a.petsc.push_back(arg);
+      if (i + 1 < argc && argv[i + 1][0] != '-') a.petsc.push_back(argv[++i]);
+    } else if (a.scene.empty()) {
+      a.scene = arg;
+    } else {
+      a.error = "unexpected argument " + arg + " (only one scene file)";
+    }
+  }
+  if (a.scene.empty() && !a.help && a.error.empty()) a.error = "no scene file given";
+  return a;
+}
+
+/// Options PETSc reads only at PetscFinalize (so they look unused while the run is set up).
+bool read_at_finalize(const std::string& name) {
+  for (const char* prefix : {"log", "options_", "malloc", "memory_view", "objects_dump", "info", "viewfromoptions"})
+    if (name.rfind(prefix, 0) == 0) return true;
+  return false;
+}
+
+/// Every PETSc option given must have been used by now (typos must not be silently ignored).
+void check_unused_options() {
+  PetscInt n = 0;
+  char **names = nullptr, **values = nullptr;
+  FIRN_PETSC(PetscOptionsLeftGet(nullptr, &n, &names, &values));
+  std::string unknown;
+  for (PetscInt k = 0; k < n; ++k)
+    if (!read_at_finalize(names[k])) unknown += std::string(unknown.empty() ? "" : ", ") + "-" + names[k];
+  FIRN_PETSC(PetscOptionsLeftRestore(nullptr, &n, &names, &values));
+  if (!unknown.empty())
+    throw firn::SceneError("unknown option(s) " + unknown +
+                           " (allowed: firn's --set, --output, --check, and PETSc options this run uses, "
+                           "e.g. -log_view, -da_processors_x)");
+}
+
+/// Rank 0 reads the file; everyone gets its text, or everyone gets the error.
+std::string broadcast_file(MPI_Comm comm, int rank, const std::string& path) {
+  std::string text, error;
+  if (rank == 0) {
+    std::ifstream in(path, std::ios::binary);
+    if (!in) {
+      error = path + ": cannot read scene file (" + std::strerror(errno) + ")";
+    } else {
+      std::ostringstream s;
+      s << in.rdbuf();
+      text = s.str();
+    }
+  }
+  for (std::string* s : {&error, &text}) {
+    unsigned long long len = s->size();
+    FIRN_MPI(MPI_Bcast(&len, 1, MPI_UNSIGNED_LONG_LONG, 0, comm));
+    s->resize(len);
+    FIRN_MPI(MPI_Bcast(s->data(), int(len), MPI_CHAR, 0, comm));
+  }
+  if (!error.empty()) throw firn::SceneError(error);
+  return text;
+}
+
+/// Collective: rank 0 checks the output directory, and everyone learns the verdict.
+void check_output(MPI_Comm comm, int rank, const std::string& dir) {
+  std::string error;
+  if (rank == 0) try {
+      firn::check_output_directory(dir);
+    } catch (const std::exception& e) {
+      error = e.what();
+    }
+  int len = int(error.size());
+  FIRN_MPI(MPI_Bcast(&len, 1, MPI_INT, 0, comm));
+  error.resize(len);
+  FIRN_MPI(MPI_Bcast(error.data(), len, MPI_CHAR, 0, comm));
+  if (!error.empty()) throw firn::SceneError(error);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Arguments args = parse_arguments(argc, argv);
+  std::vector<char*> pargv;
+  for (std::string& s : args.petsc) pargv.push_back(s.data());
+  pargv.push_back(nullptr);
+  int pargc = int(args.petsc.size());
+  char** pargs = pargv.data();
+  if (PetscInitialize(&pargc, &pargs, nullptr, nullptr) != 0) return 1;
+  MPI_Comm comm = PETSC_COMM_WORLD;
+  MPI_Comm_set_errhandler(comm, MPI_ERRORS_RETURN);
+  int rank = 0;
+  MPI_Comm_rank(comm, &rank);
+
+  int status = 0;
+  try {
+    if (args.help) {
+      if (rank == 0) std::fputs(usage, stdout);
+    } else {
+      if (!args.error.empty()) throw firn::SceneError(args.error + "\n" + usage);
+      if (!args.output.empty()) args.overrides.push_back("output.directory=\"" + args.output + "\"");
+      const std::string text = broadcast_file(comm, rank, args.scene);
+      const firn::Scene scene = firn::parse_scene(text, args.scene, args.overrides);
+      check_output(comm, rank, scene.output.directory);
+      firn::RunOptions options;
+      options.check_only = args.check;
+      options.after_setup = check_unused_options;
+      status = firn::run_scene(comm, scene, options);
+    }
+  } catch (const firn::SceneError& e) {
+    // Bad input: every rank got here with the same message; rank 0 says it, nothing was written.
+    if (rank == 0) std::fprintf(stderr, "firn: error: %s\n", e.what());
+    status = 1;
+  } catch (const firn::StepFailure& e) {
+    if (rank == 0) std::fprintf(stderr, "firn: run stopped: %s\n", e.what());
+    status = 2;
+  } catch (const std::exception& e) {
+    // A failure on this rank only: the others may be waiting in a collective, so abort them.
+    std::fprintf(stderr, "firn: rank %d: error: %s\n", rank, e.what());
+    std::fflush(stderr);
+    MPI_Abort(comm, 3);
+  }
+  PetscFinalize();
+  return status;
+}

@@ -1,0 +1,206 @@
+#include "firn/particles.hpp"
+
+#include <cstring>
+
+namespace firn {
+
+template <int dim>
+void Particles<dim>::reserve(std::size_t n) {
+  x.reserve(dim * n);
+  v.reserve(dim * n);
+  C.reserve(nmat * n);
+  F.reserve(nmat * n);
+  mass.reserve(n);
+  volume0.reserve(n);
+  plastic.reserve(n);
+  material.reserve(n);
+  id.reserve(n);
+}
+
+template <int dim>
+void Particles<dim>::resize(std::size_t n) {
+  x.resize(dim * n);
+  v.resize(dim * n);
+  C.resize(nmat * n);
+  F.resize(nmat * n);
+  mass.resize(n);
+  volume0.resize(n);
+  plastic.resize(n);
+  material.resize(n);
+  id.resize(n);
+}
+
+template <int dim>
+void Particles<dim>::add(const Vec<dim>& position, const Vec<dim>& velocity, double m, double vol0,
+                         int mat, std::uint64_t pid) {
+  for (int d = 0; d < dim; ++d) {
+    x.push_back(position[d]);
+    v.push_back(velocity[d]);
+  }
+  const Mat<dim> I = Mat<dim>::Identity();
+  for (int k = 0; k < nmat; ++k) {
+    C.push_back(0.0);
+    F.push_back(I.data()[k]);
+  }
+  mass.push_back(m);
+  volume0.push_back(vol0);
+  plastic.push_back(1.0);
+  material.push_back(mat);
+  id.push_back(pid);
+}
+
+namespace {
+// Move element `from` to slot `to` of a field with `width` values per particle.
+template <class T>
+inline void move_slot(std::vector<T>& f, int width, std::size_t from, std::size_t to) {
+  std::memmove(&f[width * to], &f[width * from], sizeof(T) * width);
+}
+}  // namespace
+
+template <int dim>
+void Particles<dim>::remove_if(const std::vector<char>& flag) {
+  std::size_t kept = 0;
+  for (std::size_t p = 0; p < size(); ++p) {
+    if (flag[p]) continue;
+    if (kept != p) {
+      move_slot(x, dim, p, kept);
+      move_slot(v, dim, p, kept);
+      move_slot(C, nmat, p, kept);
+      move_slot(F, nmat, p, kept);
+      mass[kept] = mass[p];
+      volume0[kept] = volume0[p];
+      plastic[kept] = plastic[p];
+      material[kept] = material[p];
+      id[kept] = id[p];
+    }
+    ++kept;
+  }
+  resize(kept);
+}
+
+template <int dim>
+void Particles<dim>::permute(const std::vector<std::uint32_t>& perm) {
+  // Gather each field through the permutation with one scratch buffer at a time, so the
+  // extra memory is one field (at most dim*dim doubles per particle), not a second copy of all.
+  std::vector<double> scratch;
+  auto gather = [&](auto& field, int width) {
+    using T = typename std::decay_t<decltype(field)>::value_type;
+    static_assert(sizeof(T) <= sizeof(double));
+    scratch.resize(width * perm.size());
+    T* out = reinterpret_cast<T*>(scratch.data());
+    for (std::size_t q = 0; q < perm.size(); ++q)
+      std::memcpy(out + width * q, &field[width * std::size_t(perm[q])], sizeof(T) * width);
+    std::memcpy(field.data(), out, sizeof(T) * width * perm.size());
+  };
+  gather(x, dim);
+  gather(v, dim);
+  gather(C, nmat);
+  gather(F, nmat);
+  gather(mass, 1);
+  gather(volume0, 1);
+  gather(plastic, 1);
+  gather(material, 1);
+  gather(id, 1);
+}
+
+template <int dim>
+void Particles<dim>::pack(std::size_t p, double* out) const {
+  out = std::copy_n(&x[dim * p], dim, out);
+  out = std::copy_n(&v[dim * p], dim, out);
+  out = std::copy_n(&C[nmat * p], nmat, out);
+  out = std::copy_n(&F[nmat * p], nmat, out);
+  *out++ = mass[p];
+  *out++ = volume0[p];
+  *out++ = plastic[p];
+  std::int64_t mat = material[p];
+  std::memcpy(out++, &mat, sizeof(double));  // integers travel bitwise, never through a double
+  std::memcpy(out++, &id[p], sizeof(double));
+}
+
+template <int dim>
+void Particles<dim>::unpack_append(const double* in) {
+  x.insert(x.end(), in, in + dim);
+  in += dim;
+  v.insert(v.end(), in, in + dim);
+  in += dim;
+  C.insert(C.end(), in, in + nmat);
+  in += nmat;
+  F.insert(F.end(), in, in + nmat);
+  in += nmat;
+  mass.push_back(*in++);
+  volume0.push_back(*in++);
+  plastic.push_back(*in++);
+  std::int64_t mat;
+  std::memcpy(&mat, in++, sizeof(double));
+  material.push_back(static_cast<std::int32_t>(mat));
+  std::uint64_t pid;
+  std::memcpy(&pid, in++, sizeof(double));
+  id.push_back(pid);
+}
+
+template struct Particles<2>;
+template struct Particles<3>;
+
+}  // namespace firn
+
+#include "firn/check.hpp"
+
+namespace firn {
+
+template <int dim>
+Migrator<dim>::Migrator(MPI_Comm comm, const std::vector<int>& neighbours) : neighbours_(neighbours) {
+  int size = 1;
+  FIRN_MPI(MPI_Comm_rank(comm, &rank_));
+  FIRN_MPI(MPI_Comm_size(comm, &size));
+  slot_.assign(size, -1);
+  for (std::size_t k = 0; k < neighbours_.size(); ++k) slot_[neighbours_[k]] = int(k);
+  const int n = int(neighbours_.size());
+  FIRN_MPI(MPI_Dist_graph_create_adjacent(comm, n, neighbours_.data(), MPI_UNWEIGHTED, n, neighbours_.data(),
+                                          MPI_UNWEIGHTED, MPI_INFO_NULL, 0, &graph_));
+}
+
+template <int dim>
+Migrator<dim>::~Migrator() {
+  if (graph_ != MPI_COMM_NULL) MPI_Comm_free(&graph_);
+}
+
+template <int dim>
+std::size_t Migrator<dim>::migrate(Particles<dim>& P, const std::vector<int>& dest) {
+  constexpr int W = Particles<dim>::packed_doubles;
+  const int n = int(neighbours_.size());
+  std::vector<int> send_count(n, 0), recv_count(n, 0), send_displ(n + 1, 0), recv_displ(n + 1, 0);
+  std::vector<char> leaving(P.size(), 0);
+  for (std::size_t p = 0; p < P.size(); ++p)
+    if (dest[p] != rank_) {
+      ++send_count[slot_[dest[p]]];
+      leaving[p] = 1;
+    }
+  for (int k = 0; k < n; ++k) send_displ[k + 1] = send_displ[k] + send_count[k];
+  const std::size_t sent = std::size_t(send_displ[n]);
+
+  send_.resize(W * sent);
+  std::vector<int> fill(send_displ.begin(), send_displ.end() - 1);
+  for (std::size_t p = 0; p < P.size(); ++p)
+    if (leaving[p]) P.pack(p, &send_[std::size_t(W) * fill[slot_[dest[p]]]++]);
+
+  FIRN_MPI(MPI_Neighbor_alltoall(send_count.data(), 1, MPI_INT, recv_count.data(), 1, MPI_INT, graph_));
+  for (int k = 0; k < n; ++k) recv_displ[k + 1] = recv_displ[k] + recv_count[k];
+  const std::size_t arrived = std::size_t(recv_displ[n]);
+  recv_.resize(W * arrived);
+  // Counts and displacements in units of one packed particle (a contiguous MPI datatype).
+  MPI_Datatype particle;
+  FIRN_MPI(MPI_Type_contiguous(W, MPI_DOUBLE, &particle));
+  FIRN_MPI(MPI_Type_commit(&particle));
+  FIRN_MPI(MPI_Neighbor_alltoallv(send_.data(), send_count.data(), send_displ.data(), particle, recv_.data(),
+                                  recv_count.data(), recv_displ.data(), particle, graph_));
+  FIRN_MPI(MPI_Type_free(&particle));
+
+  if (sent) P.remove_if(leaving);
+  for (std::size_t q = 0; q < arrived; ++q) P.unpack_append(&recv_[std::size_t(W) * q]);
+  return sent;
+}
+
+template class Migrator<2>;
+template class Migrator<3>;
+
+}  // namespace firn

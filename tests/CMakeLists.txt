@@ -1,0 +1,33 @@
+# Firn test suite. Units are GoogleTest executables; MPI tests run under mpirun.
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# mpirun as root, oversubscribed, unbound (see ENVIRONMENT.md); a CMake list, not a string.
+set(FIRN_MPIEXEC ${MPIEXEC_EXECUTABLE} --allow-run-as-root --oversubscribe --bind-to none)
+set(FIRN_PYTHON /usr/bin/python3 CACHE FILEPATH "Python with h5py and numpy for output checks")
+
+# firn_unit_test(NAME SOURCES...): serial GoogleTest executable, one CTest per TEST().
+function(firn_unit_test name)
+  add_executable(${name} ${ARGN})
+  target_link_libraries(${name} PRIVATE firn_core GTest::gtest GTest::gtest_main)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+endfunction()
+
+# firn_mpi_test(NAME SOURCES... RANKS n1 n2 ...): a GoogleTest executable with an MPI/PETSc
+# main (mpi_main.cpp), run once per rank count as NAME_npN.
+function(firn_mpi_test name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;RANKS" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES} ${CMAKE_CURRENT_SOURCE_DIR}/mpi_main.cpp)
+  target_link_libraries(${name} PRIVATE firn_core GTest::gtest)
+  foreach(np IN LISTS ARG_RANKS)
+    add_test(NAME ${name}_np${np} COMMAND ${FIRN_MPIEXEC} -n ${np} $<TARGET_FILE:${name}>)
+    set_tests_properties(${name}_np${np} PROPERTIES PROCESSORS ${np} TIMEOUT 600
+                         ENVIRONMENT "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1")
+  endforeach()
+endfunction()
+
+include(${CMAKE_CURRENT_SOURCE_DIR}/unit_tests.cmake)
+include(${CMAKE_CURRENT_SOURCE_DIR}/scene_tests.cmake)
+include(${CMAKE_CURRENT_SOURCE_DIR}/io_tests.cmake)
+include(${CMAKE_CURRENT_SOURCE_DIR}/mpi_tests.cmake)
+include(${CMAKE_CURRENT_SOURCE_DIR}/physics_tests.cmake)

@@ -1,0 +1,458 @@
+// io_test: Output on any number of ranks, read back serially with the HDF5 C API on rank 0.
+// Usage: mpirun -n N io_test OUTDIR   (writes OUTDIR/2d and OUTDIR/3d, checked afterwards by
+// tests/check_output.py, plus scratch directories for the error-path tests).
+//
+// Collective calls are made unconditionally on every rank; assertions that may return early
+// live only in rank-0 read-back helpers, so a failed check cannot deadlock the other ranks.
+#include <gtest/gtest.h>
+#include <hdf5.h>
+#include <mpi.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdint>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "firn/io.hpp"
+
+namespace fs = std::filesystem;
+using firn::ParticleField;
+
+namespace {
+
+std::string g_outdir;
+
+int rank_of(MPI_Comm comm = MPI_COMM_WORLD) {
+  int r = 0;
+  MPI_Comm_rank(comm, &r);
+  return r;
+}
+int size_of(MPI_Comm comm = MPI_COMM_WORLD) {
+  int s = 0;
+  MPI_Comm_size(comm, &s);
+  return s;
+}
+
+// ---------------------------------------------------------------------------------------
+// Deterministic fake particles. Particles are "born" on a rank (owner in frame 0) and in
+// frame 1 they have all migrated to the mirrored rank, so offsets change between frames
+// while N_total stays the same. tests/io_tests.cmake computes the same N_total.
+
+/// Particles born on rank r: rank 0 has none (when there are other ranks), so the
+/// zero-particle path of the collective write is always exercised.
+std::size_t born_on(int r, int size) { return (size > 1 && r == 0) ? 0 : 3 * r + 4; }
+
+/// The rank whose born particles rank r holds in frame k.
+int origin(int r, int size, int k) { return k == 0 ? r : size - 1 - r; }
+
+/// Global id: birth rank and index packed in, with bit 62 set so that any 32-bit or
+/// floating-point truncation shows (but below 2^63, which ParaView's XDMF 2 reader needs).
+std::uint64_t make_id(int born_rank, std::size_t i) {
+  return (std::uint64_t{1} << 62) | (std::uint64_t(born_rank) << 32) | std::uint64_t(i);
+}
+
+/// A value needing all 17 digits to round-trip, distinct per field, particle, component,
+/// frame.
+double value(int field, std::uint64_t id, int component, int frame) {
+  const double s = double(id & 0xffffffffu) + 1000.0 * double((id >> 32) & 0x3fffffffu);
+  return std::sin(1.0 + 0.37 * field + 0.11 * component + 0.013 * s + 0.7 * frame) *
+         std::pow(10.0, field - 3);
+}
+
+/// Per-rank particle arrays of one frame; `fields()` points into them.
+struct Particles {
+  int dim;
+  std::vector<std::uint64_t> id;
+  std::vector<double> position, velocity, mass, J, pressure, stress;
+  std::vector<std::int32_t> material;
+
+  Particles(int dim_, int holder, int size, int frame) : dim(dim_) {
+    const int born = origin(holder, size, frame);
+    for (std::size_t i = 0; i < born_on(born, size); ++i) add(make_id(born, i), frame);
+  }
+  void add(std::uint64_t pid, int frame) {
+    id.push_back(pid);
+    for (int c = 0; c < dim; ++c) position.push_back(value(0, pid, c, frame));
+    for (int c = 0; c < dim; ++c) velocity.push_back(value(1, pid, c, frame));
+    mass.push_back(value(2, pid, 0, frame));
+    J.push_back(value(3, pid, 0, frame));
+    pressure.push_back(value(4, pid, 0, frame));
+    for (int c = 0; c < dim * dim; ++c) stress.push_back(value(5, pid, c, frame));
+    material.push_back(static_cast<std::int32_t>((pid >> 32) & 0xff) + frame);
+  }
+  std::size_t size() const { return id.size(); }
+  std::vector<ParticleField> fields() const {
+    using T = ParticleField::Type;
+    const unsigned long long d = dim;
+    return {{"position", {d}, T::f64, position.data()},
+            {"velocity", {d}, T::f64, velocity.data()},
+            {"id", {}, T::u64, id.data()},
+            {"mass", {}, T::f64, mass.data()},
+            {"material", {}, T::i32, material.data()},
+            {"J", {}, T::f64, J.data()},
+            {"pressure", {}, T::f64, pressure.data()},
+            {"stress", {d, d}, T::f64, stress.data()}};
+  }
+};
+
+/// All ranks' particles of a frame in rank order: the expected global arrays.
+Particles global_particles(int dim, int size, int frame) {
+  Particles all(dim, 0, size, frame);
+  for (int r = 1; r < size; ++r) {
+    Particles part(dim, r, size, frame);
+    for (auto pid : part.id) all.add(pid, frame);
+  }
+  return all;
+}
+
+double frame_time(int frame) { return 0.125 + frame / 3.0; }
+long frame_step(int frame) { return 1000L * frame + 7; }
+
+// ---------------------------------------------------------------------------------------
+// Serial HDF5 read-back (rank 0)
+
+template <class T>
+hid_t h5_type();
+template <>
+hid_t h5_type<double>() { return H5T_NATIVE_DOUBLE; }
+template <>
+hid_t h5_type<std::int32_t>() { return H5T_NATIVE_INT32; }
+template <>
+hid_t h5_type<std::uint64_t>() { return H5T_NATIVE_UINT64; }
+template <>
+hid_t h5_type<std::int64_t>() { return H5T_NATIVE_INT64; }
+
+/// Reads `path` in `file`; checks its shape and that its stored type matches T's class,
+/// size and sign (so e.g. the ids are really stored as unsigned 64-bit).
+template <class T>
+void read_dataset(hid_t file, const std::string& path, const std::vector<hsize_t>& expect_dims,
+                  std::vector<T>* out) {
+  hid_t dset = H5Dopen2(file, path.c_str(), H5P_DEFAULT);
+  ASSERT_GE(dset, 0) << "missing dataset " << path;
+  hid_t space = H5Dget_space(dset);
+  std::vector<hsize_t> dims(H5Sget_simple_extent_ndims(space));
+  H5Sget_simple_extent_dims(space, dims.data(), nullptr);
+  H5Sclose(space);
+  EXPECT_EQ(dims, expect_dims) << path;
+  hid_t stored = H5Dget_type(dset);
+  EXPECT_EQ(H5Tget_class(stored), H5Tget_class(h5_type<T>())) << path;
+  EXPECT_EQ(H5Tget_size(stored), sizeof(T)) << path;
+  if (H5Tget_class(stored) == H5T_INTEGER) {
+    EXPECT_EQ(H5Tget_sign(stored), H5Tget_sign(h5_type<T>())) << path;
+  }
+  H5Tclose(stored);
+  hsize_t count = 1;
+  for (auto d : dims) count *= d;
+  out->assign(count, T{});
+  EXPECT_GE(H5Dread(dset, h5_type<T>(), H5S_ALL, H5S_ALL, H5P_DEFAULT, out->data()), 0) << path;
+  H5Dclose(dset);
+}
+
+template <class T>
+void expect_dataset(hid_t file, const std::string& name, const std::vector<hsize_t>& dims,
+                    const std::vector<T>& expected) {
+  std::vector<T> got;
+  read_dataset(file, "/particles/" + name, dims, &got);
+  ASSERT_EQ(got.size(), expected.size()) << name;
+  for (std::size_t i = 0; i < got.size(); ++i) {
+    // Exact: the writer must not lose a bit.
+    ASSERT_EQ(got[i], expected[i]) << name << " element " << i;
+  }
+}
+
+template <class T>
+T read_attribute(hid_t file, const char* name) {
+  T v{};
+  hid_t a = H5Aopen(file, name, H5P_DEFAULT);
+  EXPECT_GE(a, 0) << "missing attribute " << name;
+  if (a >= 0) {
+    EXPECT_GE(H5Aread(a, h5_type<T>(), &v), 0) << name;
+    H5Aclose(a);
+  }
+  return v;
+}
+
+void expect_frame_file(const fs::path& path, int dim, int size, int frame) {
+  const Particles p = global_particles(dim, size, frame);
+  const hsize_t n = p.size(), d = dim;
+  hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  ASSERT_GE(file, 0) << "cannot open " << path;
+  EXPECT_EQ(read_attribute<double>(file, "time"), frame_time(frame));
+  EXPECT_EQ(read_attribute<std::int64_t>(file, "step"), frame_step(frame));
+  EXPECT_EQ(read_attribute<std::int32_t>(file, "dim"), dim);
+  EXPECT_EQ(read_attribute<std::uint64_t>(file, "particles"), n);
+  expect_dataset(file, "position", {n, d}, p.position);
+  expect_dataset(file, "velocity", {n, d}, p.velocity);
+  expect_dataset(file, "id", {n}, p.id);
+  expect_dataset(file, "mass", {n}, p.mass);
+  expect_dataset(file, "material", {n}, p.material);
+  expect_dataset(file, "J", {n}, p.J);
+  expect_dataset(file, "pressure", {n}, p.pressure);
+  expect_dataset(file, "stress", {n, d, d}, p.stress);
+  std::vector<std::int64_t> connectivity(n);
+  for (hsize_t i = 0; i < n; ++i) connectivity[i] = static_cast<std::int64_t>(i);
+  expect_dataset(file, "connectivity", {n}, connectivity);
+  H5Fclose(file);
+}
+
+std::string read_text(const fs::path& path) {
+  std::ifstream in(path);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+std::size_t count_of(const std::string& text, const std::string& needle) {
+  std::size_t n = 0;
+  for (auto pos = text.find(needle); pos != std::string::npos; pos = text.find(needle, pos + 1)) {
+    ++n;
+  }
+  return n;
+}
+
+void expect_no_tmp_files(const fs::path& dir) {
+  for (const auto& entry : fs::directory_iterator(dir)) {
+    EXPECT_NE(entry.path().extension(), ".tmp") << "left behind: " << entry.path();
+  }
+}
+
+/// A directory shared by all ranks for one test (rank 0 removes any previous contents).
+std::string scratch(const std::string& name) {
+  const fs::path dir = fs::path(g_outdir) / name;
+  if (rank_of() == 0) fs::remove_all(dir);
+  MPI_Barrier(MPI_COMM_WORLD);
+  return dir.string();
+}
+
+/// strtod, not std::stod: the latter throws on subnormals (ERANGE), which must round-trip.
+double parse_double(const std::string& text) { return std::strtod(text.c_str(), nullptr); }
+
+firn::DiagnosticsRow diagnostics_row(int k) {
+  firn::DiagnosticsRow row;
+  row.step = frame_step(k);
+  row.time = frame_time(k);
+  row.dt = 1.0 / 3.0e5;
+  row.particles = 1234567890123ULL;
+  row.mass = std::sqrt(2.0);
+  row.momentum[0] = -1e-300;
+  row.momentum[1] = 0.1;
+  row.momentum[2] = 3.0;
+  row.kinetic = M_PI;
+  row.elastic = 1e300;
+  row.gravitational = -2.5;
+  row.max_speed = 4.9e-324;
+  row.imbalance = 1.0 + 1e-15;
+  row.wall_seconds = 12.5;
+  return row;
+}
+
+// ---------------------------------------------------------------------------------------
+
+class WriteFrames : public ::testing::TestWithParam<int> {};
+
+TEST_P(WriteFrames, ReadBackEveryValue) {
+  const int dim = GetParam(), size = size_of(), rank = rank_of();
+  const std::string dir = scratch(std::to_string(dim) + "d");
+  {
+    firn::Output out(MPI_COMM_WORLD, dir, dim);
+    EXPECT_EQ(out.directory(), dir);
+    for (int k = 0; k < 2; ++k) {
+      const Particles mine(dim, rank, size, k);
+      out.write_particles(k, frame_step(k), frame_time(k), mine.size(), mine.fields());
+      out.append_diagnostics(diagnostics_row(k));
+    }
+  }
+  MPI_Barrier(MPI_COMM_WORLD);
+  if (rank != 0) return;
+
+  for (int k = 0; k < 2; ++k) {
+    char name[32];
+    std::snprintf(name, sizeof name, "particles_%06d.h5", k);
+    expect_frame_file(fs::path(dir) / name, dim, size, k);
+  }
+  const std::string xmf = read_text(fs::path(dir) / "particles.xmf");
+  EXPECT_NE(xmf.find("<Xdmf Version=\"2.0\">"), std::string::npos);
+  EXPECT_EQ(count_of(xmf, "GridType=\"Uniform\""), 2u);
+  EXPECT_EQ(count_of(xmf, "TopologyType=\"Polyvertex\""), 2u);
+  EXPECT_EQ(count_of(xmf, dim == 3 ? "GeometryType=\"XYZ\"" : "GeometryType=\"XY\""), 2u);
+  EXPECT_EQ(count_of(xmf, "<Attribute "), 2u * 7u);  // every field but position
+  EXPECT_EQ(count_of(xmf, "particles_000001.h5:/particles/connectivity"), 1u);
+  // ParaView's XDMF 2 reader needs a 2x2 stress declared as a flattened Matrix (io.cpp).
+  EXPECT_EQ(count_of(xmf, dim == 3 ? "AttributeType=\"Tensor\"" : "AttributeType=\"Matrix\""),
+            2u);
+  EXPECT_EQ(count_of(xmf, "Dimensions=\"" + std::to_string(global_particles(dim, size, 1).size()) +
+                              (dim == 3 ? " 3 3\"" : " 4\"")),
+            2u);
+  EXPECT_EQ(xmf.find(dir), std::string::npos) << "file names must be relative";
+  expect_no_tmp_files(dir);
+
+  // diagnostics.csv: the exact header and values that round-trip.
+  std::ifstream csv(fs::path(dir) / "diagnostics.csv");
+  std::string header, line;
+  std::getline(csv, header);
+  EXPECT_EQ(header, std::string("step,time,dt,particles,mass,momentum_x,momentum_y") +
+                        (dim == 3 ? ",momentum_z" : "") +
+                        ",kinetic_energy,elastic_energy,gravitational_energy,max_speed,"
+                        "imbalance,wall_seconds");
+  for (int k = 0; k < 2; ++k) {
+    ASSERT_TRUE(std::getline(csv, line));
+    const auto row = diagnostics_row(k);
+    std::vector<std::string> cells;
+    std::stringstream s(line);
+    for (std::string cell; std::getline(s, cell, ',');) cells.push_back(cell);
+    ASSERT_EQ(cells.size(), dim == 3 ? 14u : 13u) << line;
+    EXPECT_EQ(std::stol(cells[0]), row.step);
+    EXPECT_EQ(parse_double(cells[1]), row.time);
+    EXPECT_EQ(parse_double(cells[2]), row.dt);
+    EXPECT_EQ(std::stoull(cells[3]), row.particles);
+    EXPECT_EQ(parse_double(cells[4]), row.mass);
+    EXPECT_EQ(parse_double(cells[5]), row.momentum[0]);
+    const std::size_t e = dim == 3 ? 8 : 7;  // first column after the momentum
+    if (dim == 3) EXPECT_EQ(parse_double(cells[7]), row.momentum[2]);
+    EXPECT_EQ(parse_double(cells[e]), row.kinetic);
+    EXPECT_EQ(parse_double(cells[e + 1]), row.elastic);
+    EXPECT_EQ(parse_double(cells[e + 3]), row.max_speed);
+    EXPECT_EQ(parse_double(cells[e + 4]), row.imbalance);
+  }
+  EXPECT_FALSE(std::getline(csv, line));
+}
+
+INSTANTIATE_TEST_SUITE_P(Dims, WriteFrames, ::testing::Values(2, 3),
+                         [](const auto& info) { return std::to_string(info.param) + "D"; });
+
+TEST(Output, EmptyFrameOnEveryRank) {
+  const std::string dir = scratch("empty");
+  {
+    firn::Output out(MPI_COMM_WORLD, dir, 3);
+    const Particles none(3, 0, 2, 0);  // rank 0 of two ranks: born with no particles
+    out.write_particles(3, 0, 0.0, none.size(), none.fields());
+  }
+  if (rank_of() != 0) return;
+  hid_t file = H5Fopen((fs::path(dir) / "particles_000003.h5").c_str(), H5F_ACC_RDONLY,
+                       H5P_DEFAULT);
+  ASSERT_GE(file, 0);
+  EXPECT_EQ(read_attribute<std::uint64_t>(file, "particles"), 0u);
+  std::vector<double> stress;
+  read_dataset(file, "/particles/stress", {0, 3, 3}, &stress);
+  H5Fclose(file);
+}
+
+TEST(Output, FramesListedByTimeAndRewritesReplace) {
+  const int rank = rank_of(), size = size_of();
+  const std::string dir = scratch("order");
+  firn::Output out(MPI_COMM_WORLD, dir, 2);
+  const Particles mine(2, rank, size, 0);
+  out.write_particles(5, 50, 0.5, mine.size(), mine.fields());
+  out.write_particles(2, 20, 0.25, mine.size(), mine.fields());
+  out.write_particles(5, 51, 0.75, mine.size(), mine.fields());  // frame 5 again, later
+  if (rank != 0) return;
+  const std::string xmf = read_text(fs::path(dir) / "particles.xmf");
+  EXPECT_EQ(count_of(xmf, "GridType=\"Uniform\""), 2u);
+  const auto first = xmf.find("<Time Value=\"0.25\"/>");
+  const auto second = xmf.find("<Time Value=\"0.75\"/>");
+  EXPECT_NE(first, std::string::npos) << xmf;
+  EXPECT_NE(second, std::string::npos) << xmf;
+  EXPECT_LT(first, second);
+  EXPECT_LT(xmf.find("particles_000002.h5"), xmf.find("particles_000005.h5"));
+  expect_no_tmp_files(dir);
+}
+
+TEST(Output, BadFieldsThrowOnEveryRank) {
+  const int rank = rank_of(), size = size_of();
+  const std::string dir = scratch("bad");
+  firn::Output out(MPI_COMM_WORLD, dir, 2);
+  const Particles mine(2, rank, size, 0);
+  auto fields = mine.fields();
+  // Alone, drop position; with others, the last rank disagrees on the field list.
+  if (size == 1 || rank == size - 1) fields.erase(fields.begin() + (size == 1 ? 0 : 3));
+  EXPECT_THROW(out.write_particles(9, 0, 0.0, mine.size(), fields), std::runtime_error);
+  // Still usable afterwards, and nothing was left under the failed frame's names.
+  EXPECT_NO_THROW(out.write_particles(1, 0, 0.0, mine.size(), mine.fields()));
+  if (rank != 0) return;
+  EXPECT_FALSE(fs::exists(fs::path(dir) / "particles_000009.h5"));
+  EXPECT_FALSE(fs::exists(fs::path(dir) / "particles_000009.h5.tmp"));
+  EXPECT_TRUE(fs::exists(fs::path(dir) / "particles_000001.h5"));
+}
+
+TEST(Output, UncreatableDirectoryThrowsOnEveryRank) {
+  try {
+    firn::Output out(MPI_COMM_WORLD, "/proc/firn_io_test/out", 2);
+    ADD_FAILURE() << "no exception";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("/proc/firn_io_test/out"), std::string::npos)
+        << e.what();
+  }
+}
+
+TEST(CheckOutputDirectory, RejectsPseudoFilesystem) {
+  EXPECT_THROW(firn::check_output_directory("/proc/firn_io_test/out"), std::runtime_error);
+  EXPECT_THROW(firn::check_output_directory("/proc"), std::runtime_error);
+}
+
+TEST(CheckOutputDirectory, RejectsRegularFileOnThePath) {
+  char name[] = "/tmp/firn_io_test_file_XXXXXX";
+  const int fd = mkstemp(name);
+  ASSERT_GE(fd, 0);
+  close(fd);
+  try {
+    firn::check_output_directory(std::string(name) + "/sub/out");
+    ADD_FAILURE() << "no exception for an ancestor that is a file";
+  } catch (const std::runtime_error& e) {
+    const std::string what = e.what();
+    EXPECT_EQ(what.rfind("output directory " + std::string(name) + "/sub/out: ", 0), 0u) << what;
+    EXPECT_NE(what.find("not a directory"), std::string::npos) << what;
+  }
+  EXPECT_THROW(firn::check_output_directory(name), std::runtime_error);  // itself a file
+  fs::remove(name);
+}
+
+TEST(CheckOutputDirectory, AcceptsFreshPathAndCreatesNothing) {
+  const fs::path fresh =
+      fs::path("/tmp") / ("firn_io_test_fresh_" + std::to_string(getpid()));
+  fs::remove_all(fresh);
+  EXPECT_NO_THROW(firn::check_output_directory((fresh / "a" / "b").string()));
+  EXPECT_FALSE(fs::exists(fresh));
+  EXPECT_NO_THROW(firn::check_output_directory("/tmp"));
+  EXPECT_THROW(firn::check_output_directory(""), std::runtime_error);
+}
+
+/// Prints failures from ranks other than 0 (whose normal output is suppressed), so a check
+/// that fails only there is still visible.
+class FailurePrinter : public ::testing::EmptyTestEventListener {
+ public:
+  explicit FailurePrinter(int rank) : rank_(rank) {}
+  void OnTestPartResult(const ::testing::TestPartResult& result) override {
+    if (!result.failed()) return;
+    std::fprintf(stderr, "[rank %d] %s:%d: failure\n%s\n", rank_,
+                 result.file_name() ? result.file_name() : "?", result.line_number(),
+                 result.summary());
+  }
+
+ private:
+  int rank_;
+};
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  MPI_Init(&argc, &argv);
+  ::testing::InitGoogleTest(&argc, argv);
+  g_outdir = argc > 1 ? argv[1] : "io_test_output";
+  const int rank = rank_of();
+  if (rank != 0) {
+    auto& listeners = ::testing::UnitTest::GetInstance()->listeners();
+    delete listeners.Release(listeners.default_result_printer());
+    listeners.Append(new FailurePrinter(rank));
+  }
+  if (rank == 0) fs::create_directories(g_outdir);
+  MPI_Barrier(MPI_COMM_WORLD);
+  int failed = RUN_ALL_TESTS() != 0 ? 1 : 0, any_failed = 0;
+  MPI_Allreduce(&failed, &any_failed, 1, MPI_INT, MPI_MAX, MPI_COMM_WORLD);
+  MPI_Finalize();
+  return any_failed;
+}

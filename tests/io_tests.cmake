@@ -1,0 +1,39 @@
+# Output (src/io.cpp): io_test writes 2-D and 3-D frames on 1, 3 and 4 ranks and reads them
+# back; check_output.py then validates the same files and the XDMF index independently.
+add_executable(io_test ${CMAKE_CURRENT_SOURCE_DIR}/io_test.cpp)
+target_link_libraries(io_test PRIVATE firn_io GTest::gtest)
+
+# N_total written by io_test on np ranks: rank 0 holds none when np > 1, rank r holds 3r+4
+# (mirrors born_on() in io_test.cpp).
+function(firn_io_expected_particles np out_var)
+  set(total 0)
+  math(EXPR last "${np} - 1")
+  foreach(r RANGE ${last})
+    if(NOT (np GREATER 1 AND r EQUAL 0))
+      math(EXPR total "${total} + 3 * ${r} + 4")
+    endif()
+  endforeach()
+  set(${out_var} ${total} PARENT_SCOPE)
+endfunction()
+
+foreach(np 1 3 4)
+  set(outdir ${CMAKE_CURRENT_BINARY_DIR}/io_output_np${np})
+  firn_io_expected_particles(${np} n_total)
+  add_test(NAME io_test_np${np} COMMAND ${FIRN_MPIEXEC} -n ${np} $<TARGET_FILE:io_test> ${outdir})
+  set_tests_properties(io_test_np${np} PROPERTIES
+    PROCESSORS ${np} TIMEOUT 300 FIXTURES_SETUP io_output_np${np}
+    ENVIRONMENT "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1")
+  add_test(NAME io_check_np${np}
+    COMMAND ${FIRN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_output.py ${outdir}/2d ${outdir}/3d
+            --expect-particles ${n_total} --expect-frames 2)
+  set_tests_properties(io_check_np${np} PROPERTIES TIMEOUT 120 FIXTURES_REQUIRED io_output_np${np})
+endforeach()
+
+# Opens the np3 output in ParaView's XDMF reader; exit 77 (skipped) without ParaView.
+firn_io_expected_particles(3 n_total)
+add_test(NAME io_paraview_np3
+  COMMAND ${FIRN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/paraview_check.py
+          ${CMAKE_CURRENT_BINARY_DIR}/io_output_np3/2d ${CMAKE_CURRENT_BINARY_DIR}/io_output_np3/3d
+          --expect-particles ${n_total} --expect-frames 2)
+set_tests_properties(io_paraview_np3 PROPERTIES
+  TIMEOUT 300 SKIP_RETURN_CODE 77 FIXTURES_REQUIRED io_output_np3)

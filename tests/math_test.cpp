@@ -1,0 +1,328 @@
+// Unit tests of include/firn/math.hpp: the B-spline interpolation kernels and polar_rotation.
+//
+// Kernels: the transfer code (P2G/G2P, MLS-MPM/APIC) relies on four properties of the weights
+// w[a] for nodes base + a at offset fx = xg - base:
+//   partition of unity        sum_a w[a]            = 1          (mass/momentum conservation)
+//   linear completeness       sum_a w[a] (a - fx)   = 0          (exact transfer of affine fields)
+//   second moment             sum_a w[a] (a - fx)^2 = 1/inertia_inv  (D_p = dx^2/inertia_inv I)
+//   consistent derivative     dw = d w / d fx,  hence sum_a dw[a] = 0
+// All four are polynomial identities, so they hold to rounding error; the tolerances below are a
+// few hundred ulps, while any wrong coefficient in the weights breaks them at O(0.01..1).
+//
+// polar_rotation: R orthogonal, det R = +1, and S = R^T F symmetric positive semi-definite.
+#include "firn/math.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+namespace {
+
+using firn::CubicBSpline;
+using firn::Mat;
+using firn::QuadraticBSpline;
+
+// Valid offset range [lo, hi) of each kernel, as documented in math.hpp.
+template <class K>
+struct Range;
+template <>
+struct Range<QuadraticBSpline> {
+  static constexpr double lo = 0.5, hi = 1.5;
+};
+template <>
+struct Range<CubicBSpline> {
+  static constexpr double lo = 1.0, hi = 2.0;
+};
+
+// Random offsets in [lo, hi), plus the two ends (lo exactly, and just below hi), where a wrong
+// piece boundary in a piecewise kernel would show.
+template <class K>
+std::vector<double> sample_offsets(unsigned seed, int n = 2000) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(Range<K>::lo, Range<K>::hi);
+  std::vector<double> fx = {Range<K>::lo, std::nextafter(Range<K>::hi, 0.0),
+                            0.5 * (Range<K>::lo + Range<K>::hi)};
+  for (int i = 0; i < n; ++i) fx.push_back(u(rng));
+  return fx;
+}
+
+template <class K>
+class KernelTest : public ::testing::Test {};
+using Kernels = ::testing::Types<QuadraticBSpline, CubicBSpline>;
+TYPED_TEST_SUITE(KernelTest, Kernels);
+
+// Rounding tolerance for sums of support (<= 4) terms of size <= 1 built from a few products:
+// ~1e-15 in practice; 1e-13 leaves margin yet is 10^10 below any real coefficient error.
+constexpr double kExact = 1e-13;
+
+// base(xg) must put fx = xg - base into the kernel's valid range, for positive and negative
+// xg (floor, not truncation toward zero: static_cast<int>(-0.3) would be 0, not -1).
+TYPED_TEST(KernelTest, BaseGivesOffsetInValidRange) {
+  using K = TypeParam;
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-50.0, 50.0);
+  for (int i = 0; i < 2000; ++i) {
+    const double xg = u(rng);
+    const double fx = xg - K::base(xg);
+    EXPECT_GE(fx, Range<K>::lo) << "xg = " << xg;
+    EXPECT_LT(fx, Range<K>::hi) << "xg = " << xg;
+  }
+  // Node positions exactly (fx on the range's lower end).
+  for (int i = -3; i <= 3; ++i) {
+    const double xg = i + (Range<K>::lo - std::floor(Range<K>::lo));  // i + 0.5 or i
+    const double fx = xg - K::base(xg);
+    EXPECT_GE(fx, Range<K>::lo) << "xg = " << xg;
+    EXPECT_LT(fx, Range<K>::hi) << "xg = " << xg;
+  }
+}
+
+TYPED_TEST(KernelTest, WeightsNonNegative) {
+  using K = TypeParam;
+  for (double fx : sample_offsets<K>(1)) {
+    double w[K::support], dw[K::support];
+    K::weights(fx, w, dw);
+    for (int a = 0; a < K::support; ++a) EXPECT_GE(w[a], 0.0) << "fx = " << fx << " a = " << a;
+  }
+}
+
+TYPED_TEST(KernelTest, PartitionOfUnity) {
+  using K = TypeParam;
+  for (double fx : sample_offsets<K>(2)) {
+    double w[K::support], dw[K::support];
+    K::weights(fx, w, dw);
+    double sum = 0;
+    for (int a = 0; a < K::support; ++a) sum += w[a];
+    EXPECT_NEAR(sum, 1.0, kExact) << "fx = " << fx;
+  }
+}
+
+// sum_a w[a] (base + a) = xg, i.e. sum_a w[a] (a - fx) = 0 (given partition of unity).
+// Checked in both forms: the first at random xg through base(), the second at random fx.
+TYPED_TEST(KernelTest, LinearCompleteness) {
+  using K = TypeParam;
+  for (double fx : sample_offsets<K>(3)) {
+    double w[K::support], dw[K::support];
+    K::weights(fx, w, dw);
+    double m1 = 0;
+    for (int a = 0; a < K::support; ++a) m1 += w[a] * (a - fx);
+    EXPECT_NEAR(m1, 0.0, kExact) << "fx = " << fx;
+  }
+  std::mt19937 rng(4);
+  std::uniform_real_distribution<double> u(-20.0, 20.0);
+  for (int i = 0; i < 1000; ++i) {
+    const double xg = u(rng);
+    const int base = K::base(xg);
+    double w[K::support], dw[K::support];
+    K::weights(xg - base, w, dw);
+    double x = 0;
+    for (int a = 0; a < K::support; ++a) x += w[a] * (base + a);
+    // |xg| <= 20: rounding scales with the magnitude of the node indices.
+    EXPECT_NEAR(x, xg, 20 * kExact) << "xg = " << xg;
+  }
+}
+
+// sum_a w[a] (a - fx)^2 = 1/inertia_inv: the MLS/APIC inertia D_p = dx^2 / inertia_inv I is
+// exact only because of this identity (1/4 quadratic, 1/3 cubic: the variance of the B-spline,
+// support/12). A kernel whose inertia_inv did not match its weights would make APIC/MLS lose
+// angular momentum.
+TYPED_TEST(KernelTest, SecondMomentMatchesInertiaInv) {
+  using K = TypeParam;
+  const double expected = std::is_same_v<K, QuadraticBSpline> ? 0.25 : 1.0 / 3.0;
+  EXPECT_DOUBLE_EQ(1.0 / K::inertia_inv, expected);
+  for (double fx : sample_offsets<K>(5)) {
+    double w[K::support], dw[K::support];
+    K::weights(fx, w, dw);
+    double m2 = 0;
+    for (int a = 0; a < K::support; ++a) m2 += w[a] * (a - fx) * (a - fx);
+    EXPECT_NEAR(m2, 1.0 / K::inertia_inv, kExact) << "fx = " << fx;
+  }
+}
+
+// dw against central finite differences of w. h = 1e-5: truncation error h^2/6 max|w'''|
+// <= 1e-10/6 * 3 (w''' = 0 for quadratic pieces, |w'''| <= 3 for cubic) and rounding error
+// ~1e-16/h = 1e-11, so 1e-7 has a wide margin; a wrong sign or factor in dw gives >= 1e-2.
+// Near the ends of the range fx +- h leaves [lo, hi), which is fine: the formulas are the
+// kernel's pieces, valid on both sides (the B-splines are C^1 (quadratic) / C^2 (cubic)
+// across knots, so the central difference across a knot is still accurate to O(h)/O(h^2)).
+TYPED_TEST(KernelTest, DerivativeMatchesFiniteDifference) {
+  using K = TypeParam;
+  const double h = 1e-5;
+  for (double fx : sample_offsets<K>(6)) {
+    double w[K::support], dw[K::support], wp[K::support], wm[K::support], scratch[K::support];
+    K::weights(fx, w, dw);
+    K::weights(fx + h, wp, scratch);
+    K::weights(fx - h, wm, scratch);
+    for (int a = 0; a < K::support; ++a) {
+      // Quadratic: the pieces w[0], w[2] have a kink at fx = 0.5 / 1.5 respectively only in
+      // the full B-spline, not in math.hpp's single-polynomial formulas, so no exception needed.
+      EXPECT_NEAR(dw[a], (wp[a] - wm[a]) / (2 * h), 1e-7) << "fx = " << fx << " a = " << a;
+    }
+  }
+}
+
+TYPED_TEST(KernelTest, DerivativesSumToZero) {
+  using K = TypeParam;
+  for (double fx : sample_offsets<K>(7)) {
+    double w[K::support], dw[K::support];
+    K::weights(fx, w, dw);
+    double sum = 0;
+    for (int a = 0; a < K::support; ++a) sum += dw[a];
+    EXPECT_NEAR(sum, 0.0, kExact) << "fx = " << fx;
+  }
+}
+
+// Derivative of linear completeness: sum_a dw[a] (a - fx) = 1 (so that sum_a grad w_a x_a = I,
+// what makes the MLS/USL velocity gradient of an affine field exact).
+TYPED_TEST(KernelTest, DerivativeFirstMoment) {
+  using K = TypeParam;
+  for (double fx : sample_offsets<K>(8)) {
+    double w[K::support], dw[K::support];
+    K::weights(fx, w, dw);
+    double m = 0;
+    for (int a = 0; a < K::support; ++a) m += dw[a] * (a - fx);
+    EXPECT_NEAR(m, 1.0, kExact) << "fx = " << fx;
+  }
+}
+
+// Hand values with the particle on a node (fx = 1, node base + 1):
+// quadratic N(0) = 3/4, N(+-1) = 1/8;  cubic N(0) = 2/3, N(+-1) = 1/6, N(2) = 0.
+TEST(Kernel, HandValuesOnNode) {
+  double w[4], dw[4];
+  QuadraticBSpline::weights(1.0, w, dw);
+  EXPECT_NEAR(w[0], 0.125, kExact);
+  EXPECT_NEAR(w[1], 0.75, kExact);
+  EXPECT_NEAR(w[2], 0.125, kExact);
+  EXPECT_NEAR(dw[0], -0.5, kExact);  // N'(-1) = +1/2 seen from the node: w0' = -(1.5 - fx)
+  EXPECT_NEAR(dw[1], 0.0, kExact);
+  EXPECT_NEAR(dw[2], 0.5, kExact);
+
+  CubicBSpline::weights(1.0, w, dw);
+  EXPECT_NEAR(w[0], 1.0 / 6, kExact);
+  EXPECT_NEAR(w[1], 2.0 / 3, kExact);
+  EXPECT_NEAR(w[2], 1.0 / 6, kExact);
+  EXPECT_NEAR(w[3], 0.0, kExact);
+  EXPECT_NEAR(dw[0], -0.5, kExact);
+  EXPECT_NEAR(dw[1], 0.0, kExact);
+  EXPECT_NEAR(dw[2], 0.5, kExact);
+  EXPECT_NEAR(dw[3], 0.0, kExact);
+}
+
+// ------------------------------------------------------------------------------------------
+// polar_rotation
+
+template <int dim>
+Mat<dim> random_matrix(std::mt19937& rng, double scale = 1.0) {
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  Mat<dim> M;
+  for (int i = 0; i < dim; ++i)
+    for (int j = 0; j < dim; ++j) M(i, j) = scale * u(rng);
+  return M;
+}
+
+// A random F with det F > 0, not too close to singular (det >= 0.05 |F|^dim) so the polar
+// factor is well conditioned and the tolerances below are meaningful.
+template <int dim>
+Mat<dim> random_F(std::mt19937& rng) {
+  for (;;) {
+    Mat<dim> F = random_matrix<dim>(rng, 2.0);
+    if (F.determinant() >= 0.05 * std::pow(F.norm(), dim)) return F;
+  }
+}
+
+template <int dim>
+Mat<dim> random_rotation(std::mt19937& rng) {
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  if constexpr (dim == 2) {
+    const double t = M_PI * u(rng);
+    Mat<2> R;
+    R << std::cos(t), -std::sin(t), std::sin(t), std::cos(t);
+    return R;
+  } else {
+    Eigen::Quaterniond q(u(rng), u(rng), u(rng), u(rng));
+    return q.normalized().toRotationMatrix();
+  }
+}
+
+// Checks R is a rotation and R^T F is symmetric PSD. Rounding: the SVD (3-D) and the hypot
+// formula (2-D) are backward stable, errors ~ 10 ulp relative to |F|; 1e-12 is ~5000 ulp, while
+// a non-polar rotation (e.g. U V^T with a wrong sign, or the transpose) is off by O(1).
+template <int dim>
+void expect_polar(const Mat<dim>& F) {
+  const Mat<dim> R = firn::polar_rotation<dim>(F);
+  const Mat<dim> I = Mat<dim>::Identity();
+  EXPECT_LT((R.transpose() * R - I).norm(), 1e-12) << "F =\n" << F;
+  EXPECT_NEAR(R.determinant(), 1.0, 1e-12) << "F =\n" << F;
+  const Mat<dim> S = R.transpose() * F;
+  EXPECT_LT((S - S.transpose()).norm(), 1e-12 * F.norm()) << "F =\n" << F << "\nS =\n" << S;
+  const Eigen::SelfAdjointEigenSolver<Mat<dim>> eig(0.5 * (S + S.transpose()));
+  EXPECT_GE(eig.eigenvalues().minCoeff(), -1e-12 * F.norm()) << "F =\n" << F << "\nS =\n" << S;
+}
+
+TEST(PolarRotation, RandomF2D) {
+  std::mt19937 rng(21);
+  for (int i = 0; i < 500; ++i) expect_polar<2>(random_F<2>(rng));
+}
+
+TEST(PolarRotation, RandomF3D) {
+  std::mt19937 rng(22);
+  for (int i = 0; i < 500; ++i) expect_polar<3>(random_F<3>(rng));
+}
+
+// Near identity (the common case in a simulation) and F = rotation * stretch built explicitly,
+// where the expected R is known exactly.
+template <int dim>
+void known_factors(unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(0.2, 3.0);
+  for (int i = 0; i < 200; ++i) {
+    expect_polar<dim>(Mat<dim>::Identity() + random_matrix<dim>(rng, 0.2));
+    const Mat<dim> Q = random_rotation<dim>(rng);
+    const Mat<dim> V = random_rotation<dim>(rng);
+    Vec<dim> s;
+    for (int k = 0; k < dim; ++k) s(k) = u(rng);
+    const Mat<dim> S = V * s.asDiagonal() * V.transpose();  // SPD stretch
+    const Mat<dim> F = Q * S;
+    // Error of R ~ eps * cond(S) <= eps * 15 here; 1e-12 is ample.
+    EXPECT_LT((firn::polar_rotation<dim>(F) - Q).norm(), 1e-12) << "F =\n" << F;
+  }
+}
+template <int dim>
+using Vec = firn::Vec<dim>;
+
+TEST(PolarRotation, KnownFactors2D) { known_factors<2>(23); }
+TEST(PolarRotation, KnownFactors3D) { known_factors<3>(24); }
+
+TEST(PolarRotation, PureRotationIsItself) {
+  std::mt19937 rng(25);
+  for (int i = 0; i < 200; ++i) {
+    const Mat<2> Q2 = random_rotation<2>(rng);
+    EXPECT_LT((firn::polar_rotation<2>(Q2) - Q2).norm(), 1e-13);
+    const Mat<3> Q3 = random_rotation<3>(rng);
+    EXPECT_LT((firn::polar_rotation<3>(Q3) - Q3).norm(), 1e-13);
+  }
+  EXPECT_EQ(firn::polar_rotation<2>(Mat<2>::Identity()), Mat<2>::Identity());
+  EXPECT_LT((firn::polar_rotation<3>(Mat<3>::Identity()) - Mat<3>::Identity()).norm(), 1e-15);
+}
+
+// FixedCorotated allows inverted elements (det F < 0): R must still be a proper rotation.
+// (S = R^T F is then symmetric but indefinite, so only orthogonality and det are checked.)
+TEST(PolarRotation, InvertedFStillGivesRotation) {
+  std::mt19937 rng(26);
+  for (int i = 0; i < 200; ++i) {
+    Mat<2> F2 = random_F<2>(rng);
+    F2.row(0) *= -1;
+    Mat<2> R2 = firn::polar_rotation<2>(F2);
+    EXPECT_LT((R2.transpose() * R2 - Mat<2>::Identity()).norm(), 1e-12);
+    EXPECT_NEAR(R2.determinant(), 1.0, 1e-12);
+    Mat<3> F3 = random_F<3>(rng);
+    F3.row(0) *= -1;
+    Mat<3> R3 = firn::polar_rotation<3>(F3);
+    EXPECT_LT((R3.transpose() * R3 - Mat<3>::Identity()).norm(), 1e-12);
+    EXPECT_NEAR(R3.determinant(), 1.0, 1e-12);
+    const Mat<3> S3 = R3.transpose() * F3;
+    EXPECT_LT((S3 - S3.transpose()).norm(), 1e-12 * F3.norm());
+  }
+}
+
+}  // namespace

@@ -1,0 +1,209 @@
+// Distributed-core tests, run under mpirun on 1, 2, 3 and 4 ranks:
+//  - P2G: grid mass and momentum (after the ghost sum) equal the particle sums to round-off;
+//  - migration: particle count, mass and the set of ids survive many steps of a moving scene;
+//  - decomposition: the same scene on this many ranks gives the same particles (matched by id)
+//    as on one rank, to 1e-10 relative after 100 steps.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <set>
+
+#include "firn/transfer.hpp"
+#include "test_support.hpp"
+
+using namespace firn;
+
+namespace {
+
+// A 2-D scene with an elastic block thrown across rank boundaries and a fluid disk falling.
+const char* moving_2d = R"(
+[domain]
+dim = 2
+lower = [0.0, 0.0]
+upper = [1.0, 0.6]
+cell_size = 0.02
+boundary = "separate"
+friction = 0.3
+[time]
+end = 1.0
+cfl = 0.4
+dt_max = 2e-3
+[physics]
+gravity = [0.0, -9.81]
+transfer = "mls"
+sort_interval = 7
+[materials.jelly]
+model = "neo_hookean"
+youngs_modulus = 2e4
+poisson_ratio = 0.3
+[materials.water]
+model = "fluid"
+bulk_modulus = 2e4
+[[bodies]]
+material = "jelly"
+shape = "box"
+lower = [0.06, 0.1]
+upper = [0.3, 0.32]
+particles_per_cell = 4
+velocity = [3.0, 1.0]
+jitter = 0.5
+seed = 7
+[[bodies]]
+material = "water"
+shape = "sphere"
+center = [0.75, 0.35]
+radius = 0.12
+particles_per_cell = 9
+velocity = [-2.0, 0.0]
+[output]
+directory = "unused"
+)";
+
+const char* moving_3d = R"(
+[domain]
+dim = 3
+lower = [0.0, 0.0, 0.0]
+upper = [0.5, 0.4, 0.4]
+cell_size = 0.04
+boundary = "slip"
+[time]
+end = 1.0
+dt_max = 2e-3
+[physics]
+gravity = [0.0, -9.81, 0.0]
+transfer = "apic"
+[materials.jelly]
+model = "fixed_corotated"
+youngs_modulus = 2e4
+poisson_ratio = 0.25
+[[bodies]]
+material = "jelly"
+shape = "box"
+lower = [0.05, 0.1, 0.08]
+upper = [0.25, 0.3, 0.28]
+particles_per_cell = 8
+velocity = [2.0, 0.5, -1.0]
+[[bodies]]
+material = "jelly"
+shape = "cylinder"
+center = [0.38, 0.2, 0.2]
+radius = 0.08
+height = 0.2
+axis = "y"
+particles_per_cell = 8
+velocity = [-1.0, 0.0, 1.0]
+[output]
+directory = "unused"
+)";
+
+int world_rank() {
+  int r = 0;
+  MPI_Comm_rank(PETSC_COMM_WORLD, &r);
+  return r;
+}
+
+template <int dim>
+void expect_p2g_conserves(const std::string& toml, Transfer scheme) {
+  Scene scene = test::scene_from(toml, {std::string("physics.transfer=\"") + to_string(scheme) + "\""});
+  Simulation<dim> sim(PETSC_COMM_WORLD, scene);
+  for (int s = 0; s < 5; ++s) sim.step(sim.stable_dt());  // nonzero C, F: affine and stress terms active
+  auto& grid = sim.grid();
+  const auto& P = sim.particles();
+  double* local = grid.begin_p2g();
+  p2g<dim>(P, sim.materials(), TransferSettings{scheme, 0.95}, 1e-3, grid, local);
+  const double* owned = grid.scatter_add();
+  // Grid totals over owned nodes, particle totals over owned particles; both summed over ranks.
+  double g[1 + dim] = {0}, p[1 + dim] = {0}, gs[1 + dim], ps[1 + dim], scale[1 + dim] = {0}, ss[1 + dim];
+  for (PetscInt k = 0; k < grid.owned().count(); ++k)
+    for (int c = 0; c <= dim; ++c) g[c] += owned[k * grid.dof() + c];
+  for (std::size_t q = 0; q < P.size(); ++q) {
+    p[0] += P.mass[q];
+    scale[0] += P.mass[q];
+    for (int d = 0; d < dim; ++d) {
+      p[1 + d] += P.mass[q] * P.v[dim * q + d];
+      scale[1 + d] += P.mass[q] * std::abs(P.v[dim * q + d]);
+    }
+  }
+  MPI_Allreduce(g, gs, 1 + dim, MPI_DOUBLE, MPI_SUM, PETSC_COMM_WORLD);
+  MPI_Allreduce(p, ps, 1 + dim, MPI_DOUBLE, MPI_SUM, PETSC_COMM_WORLD);
+  MPI_Allreduce(scale, ss, 1 + dim, MPI_DOUBLE, MPI_SUM, PETSC_COMM_WORLD);
+  grid.gather();
+  grid.end_g2p();
+  // Affine and stress terms sum to zero over a stencil (linear completeness, sum grad w = 0);
+  // FLIP keeps its forces in other slots. So only round-off separates the two totals.
+  for (int c = 0; c <= dim; ++c) EXPECT_NEAR(gs[c], ps[c], 1e-12 * ss[c]) << "component " << c;
+}
+
+}  // namespace
+
+TEST(P2G, ConservesMassAndMomentum2D) {
+  for (Transfer s : {Transfer::mls, Transfer::apic, Transfer::pic, Transfer::flip})
+    expect_p2g_conserves<2>(moving_2d, s);
+}
+
+TEST(P2G, ConservesMassAndMomentum3D) {
+  for (Transfer s : {Transfer::mls, Transfer::apic}) expect_p2g_conserves<3>(moving_3d, s);
+}
+
+template <int dim>
+void expect_migration_conserves(const std::string& toml, int steps) {
+  Simulation<dim> sim(PETSC_COMM_WORLD, test::scene_from(toml));
+  const auto before = test::gather_by_id(sim, PETSC_COMM_WORLD);
+  const Totals t0 = sim.totals();
+  for (int s = 0; s < steps; ++s) sim.step(sim.stable_dt());
+  const auto after = test::gather_by_id(sim, PETSC_COMM_WORLD);
+  const Totals t1 = sim.totals();
+  EXPECT_EQ(t0.particles, t1.particles);
+  EXPECT_NEAR(t0.mass, t1.mass, 1e-13 * t0.mass);
+  if (world_rank() == 0) {
+    ASSERT_EQ(before.size(), after.size());
+    ASSERT_EQ(before.size(), t0.particles);  // no duplicate ids
+    for (auto b = before.begin(), a = after.begin(); b != before.end(); ++b, ++a) {
+      ASSERT_EQ(b->first, a->first);
+      ASSERT_EQ(a->second.size(), std::size_t(2 * dim + dim * dim + 1)) << "id " << a->first << " duplicated";
+    }
+  }
+  // The scene must actually have moved particles between ranks for this to mean anything.
+  double travelled = 0;
+  if (world_rank() == 0)
+    for (auto b = before.begin(), a = after.begin(); b != before.end(); ++b, ++a)
+      travelled = std::max(travelled, std::abs(a->second[0] - b->second[0]));
+  MPI_Bcast(&travelled, 1, MPI_DOUBLE, 0, PETSC_COMM_WORLD);
+  EXPECT_GT(travelled, 0.1);
+}
+
+TEST(Migration, ConservesParticles2D) { expect_migration_conserves<2>(moving_2d, 300); }
+TEST(Migration, ConservesParticles3D) { expect_migration_conserves<3>(moving_3d, 80); }
+
+/// Run on a one-rank communicator (rank 0 alone) and on all ranks; compare by id.
+template <int dim>
+void expect_same_as_one_rank(const std::string& toml, int steps, double fixed_dt) {
+  const Scene scene = test::scene_from(toml, {"time.dt=" + std::to_string(fixed_dt)});
+  std::map<std::uint64_t, test::State> serial;
+  MPI_Comm self;
+  MPI_Comm_split(PETSC_COMM_WORLD, world_rank() == 0 ? 0 : MPI_UNDEFINED, 0, &self);
+  if (world_rank() == 0) {
+    Simulation<dim> one(self, scene);
+    for (int s = 0; s < steps; ++s) one.step(fixed_dt);
+    serial = test::gather_by_id(one, self);
+    MPI_Comm_free(&self);
+  }
+  Simulation<dim> all(PETSC_COMM_WORLD, scene);
+  for (int s = 0; s < steps; ++s) all.step(fixed_dt);
+  const auto parallel = test::gather_by_id(all, PETSC_COMM_WORLD);
+  if (world_rank() != 0) return;
+  ASSERT_EQ(serial.size(), parallel.size());
+  double worst = 0, moved = 0;
+  for (auto s = serial.begin(), p = parallel.begin(); s != serial.end(); ++s, ++p) {
+    ASSERT_EQ(s->first, p->first);
+    ASSERT_EQ(s->second.size(), p->second.size());
+    // Relative to the field's scale: positions to the domain size, velocities to 1 m/s, F to 1.
+    for (std::size_t k = 0; k < s->second.size(); ++k) worst = std::max(worst, std::abs(s->second[k] - p->second[k]));
+    moved = std::max(moved, std::abs(s->second[dim]));  // some velocity component is nonzero
+  }
+  EXPECT_LE(worst, 1e-10);
+  EXPECT_GT(moved, 0.1);
+}
+
+TEST(Decomposition, SameAsOneRank2D) { expect_same_as_one_rank<2>(moving_2d, 100, 1e-3); }
+TEST(Decomposition, SameAsOneRank3D) { expect_same_as_one_rank<3>(moving_3d, 100, 1e-3); }

@@ -1,0 +1,2 @@
+# Distributed core: P2G conservation, migration, 1-rank vs N-rank equality.
+firn_mpi_test(mpi_core_test SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/mpi_core_test.cpp RANKS 1 2 3 4)

@@ -1,0 +1,652 @@
+// Unit tests of the scene parser (src/scene.cpp): good scenes parse to the right values, every
+// kind of bad input is a SceneError whose message names the key path and the line, --set
+// overrides, and the particle lattice count.
+#include "firn/scene.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <initializer_list>
+#include <string>
+#include <vector>
+
+namespace {
+
+using firn::SceneError;
+
+// The example scene of the format description: two materials, two bodies.
+const std::string example = R"([domain]
+dim = 2
+lower = [0.0, 0.0]
+upper = [1.0, 0.5]
+cell_size = 0.01
+boundary = "slip"
+friction = 0.0
+[domain.faces.y_lower]
+boundary = "sticky"
+
+[materials.jelly]
+model = "neo_hookean"
+density = 1000.0
+youngs_modulus = 1e5
+poisson_ratio = 0.3
+
+[materials.water]
+model = "fluid"
+density = 998.0
+bulk_modulus = 2e5
+gamma = 7.0
+viscosity = 1e-3
+
+[time]
+end = 0.5
+cfl = 0.4
+dt_max = 1e-3
+
+[physics]
+gravity = [0.0, -9.81]
+transfer = "apic"
+flip_blend = 0.9
+sort_interval = 5
+
+[[bodies]]
+material = "jelly"
+shape = "box"
+lower = [0.1, 0.1]
+upper = [0.3, 0.3]
+particles_per_cell = 4
+velocity = [1.0, 0.0]
+
+[[bodies]]
+material = "water"
+shape = "sphere"
+center = [0.7, 0.25]
+radius = 0.1
+particles_per_cell = 9
+jitter = 0.5
+seed = 42
+
+[output]
+directory = "out/example"
+interval = 0.02
+grid = true
+diagnostics_interval = 3
+progress_seconds = 2.5
+)";
+
+// A minimal 3-D scene: only the required keys, plus a cylinder.
+const std::string minimal_3d = R"([domain]
+dim = 3
+lower = [0, 0, 0]
+upper = [1, 1, 2]
+cell_size = 0.05
+[time]
+end = 1
+[materials.snow]
+model = "fixed_corotated"
+[[bodies]]
+material = "snow"
+shape = "cylinder"
+center = [0.5, 0.5, 1.0]
+radius = 0.25
+height = 1.0
+axis = "x"
+)";
+
+firn::Scene parse(const std::string& text, const std::vector<std::string>& overrides = {}) {
+  return firn::parse_scene(text, "scene.toml", overrides);
+}
+
+// `text` with the first occurrence of `from` replaced by `to` (the test fails if absent).
+std::string edit(std::string text, const std::string& from, const std::string& to) {
+  const auto pos = text.find(from);
+  EXPECT_NE(pos, std::string::npos) << "test bug: '" << from << "' not in the scene";
+  if (pos != std::string::npos) text.replace(pos, from.size(), to);
+  return text;
+}
+
+// "scene.toml:LINE:" for the line of `text` holding `needle` (so tests need no hand-counted lines).
+std::string line_of(const std::string& text, const std::string& needle) {
+  const auto pos = text.find(needle);
+  EXPECT_NE(pos, std::string::npos) << "test bug: '" << needle << "' not in the scene";
+  const auto line = 1 + std::count(text.begin(), text.begin() + static_cast<std::ptrdiff_t>(pos), '\n');
+  return "scene.toml:" + std::to_string(line) + ":";
+}
+
+// The message of the SceneError that parsing throws ("" and a test failure if none).
+std::string error_of(const std::string& text, const std::vector<std::string>& overrides = {}) {
+  try {
+    parse(text, overrides);
+  } catch (const SceneError& e) {
+    return e.what();
+  }
+  ADD_FAILURE() << "expected a SceneError";
+  return "";
+}
+
+#define EXPECT_HAS(haystack, needle) \
+  EXPECT_NE(std::string(haystack).find(needle), std::string::npos) << "'" << (needle) << "' not in: " << (haystack)
+
+void expect_error(const std::string& text, std::initializer_list<std::string> parts,
+                  const std::vector<std::string>& overrides = {}) {
+  const std::string msg = error_of(text, overrides);
+  for (const auto& p : parts) EXPECT_HAS(msg, p);
+}
+
+// --- good scenes ---------------------------------------------------------------------------
+
+TEST(SceneParse, ExampleDomainTimePhysics) {
+  const firn::Scene s = parse(example);
+  EXPECT_EQ(s.file, "scene.toml");
+  EXPECT_EQ(s.domain.dim, 2);
+  EXPECT_DOUBLE_EQ(s.domain.upper[0], 1.0);
+  EXPECT_DOUBLE_EQ(s.domain.upper[1], 0.5);
+  EXPECT_DOUBLE_EQ(s.domain.cell_size, 0.01);
+  EXPECT_EQ(s.domain.cells[0], 100);
+  EXPECT_EQ(s.domain.cells[1], 50);
+  EXPECT_EQ(s.domain.faces[1][0].type, firn::WallType::sticky);  // y_lower
+  EXPECT_EQ(s.domain.faces[1][1].type, firn::WallType::slip);
+  EXPECT_EQ(s.domain.faces[0][0].type, firn::WallType::slip);
+  EXPECT_DOUBLE_EQ(s.time.end, 0.5);
+  EXPECT_FALSE(s.time.dt.has_value());
+  EXPECT_DOUBLE_EQ(s.physics.gravity[1], -9.81);
+  EXPECT_EQ(s.physics.transfer, firn::Transfer::apic);
+  EXPECT_DOUBLE_EQ(s.physics.flip_blend, 0.9);
+  EXPECT_EQ(s.physics.sort_interval, 5);
+  EXPECT_EQ(s.text, example);  // no overrides: the file as written
+}
+
+TEST(SceneParse, ExampleMaterialsBodiesOutput) {
+  const firn::Scene s = parse(example);
+  ASSERT_EQ(s.materials.size(), 2u);
+  EXPECT_EQ(s.materials[0].name, "jelly");
+  EXPECT_EQ(s.materials[0].model, firn::MaterialModel::neo_hookean);
+  EXPECT_DOUBLE_EQ(s.materials[0].youngs_modulus, 1e5);
+  EXPECT_DOUBLE_EQ(s.materials[0].poisson_ratio, 0.3);
+  EXPECT_EQ(s.materials[1].name, "water");
+  EXPECT_EQ(s.materials[1].model, firn::MaterialModel::fluid);
+  EXPECT_DOUBLE_EQ(s.materials[1].density, 998.0);
+  EXPECT_DOUBLE_EQ(s.materials[1].viscosity, 1e-3);
+
+  ASSERT_EQ(s.bodies.size(), 2u);
+  EXPECT_EQ(s.bodies[0].material, 0);
+  EXPECT_EQ(s.bodies[0].shape, firn::Shape::box);
+  EXPECT_DOUBLE_EQ(s.bodies[0].upper[1], 0.3);
+  EXPECT_DOUBLE_EQ(s.bodies[0].velocity[0], 1.0);
+  EXPECT_EQ(s.bodies[1].material, 1);
+  EXPECT_EQ(s.bodies[1].shape, firn::Shape::sphere);
+  EXPECT_DOUBLE_EQ(s.bodies[1].center[0], 0.7);
+  EXPECT_DOUBLE_EQ(s.bodies[1].radius, 0.1);
+  EXPECT_EQ(s.bodies[1].particles_per_cell, 9);
+  EXPECT_DOUBLE_EQ(s.bodies[1].jitter, 0.5);
+  EXPECT_EQ(s.bodies[1].seed, 42u);
+
+  EXPECT_EQ(s.output.directory, "out/example");
+  EXPECT_DOUBLE_EQ(s.output.interval, 0.02);
+  EXPECT_TRUE(s.output.grid);
+  EXPECT_EQ(s.output.diagnostics_interval, 3);
+  EXPECT_DOUBLE_EQ(s.output.progress_seconds, 2.5);
+}
+
+TEST(SceneParse, DefaultsAndIntegersAsNumbers) {
+  const firn::Scene s = parse(minimal_3d);
+  EXPECT_EQ(s.domain.dim, 3);
+  EXPECT_DOUBLE_EQ(s.domain.upper[2], 2.0);  // integers accepted as numbers
+  EXPECT_EQ(s.domain.cells[2], 40);
+  for (const auto& axis : s.domain.faces)
+    for (const auto& face : axis) {
+      EXPECT_EQ(face.type, firn::WallType::slip);
+      EXPECT_DOUBLE_EQ(face.friction, 0.0);
+    }
+  EXPECT_DOUBLE_EQ(s.time.end, 1.0);
+  EXPECT_DOUBLE_EQ(s.time.cfl, 0.4);
+  EXPECT_DOUBLE_EQ(s.time.dt_max, 1e-3);
+  EXPECT_DOUBLE_EQ(s.physics.gravity[2], 0.0);
+  EXPECT_EQ(s.physics.transfer, firn::Transfer::mls);
+  EXPECT_DOUBLE_EQ(s.physics.flip_blend, 0.95);
+  EXPECT_EQ(s.physics.sort_interval, 10);
+  EXPECT_DOUBLE_EQ(s.materials[0].density, 1000.0);
+  EXPECT_DOUBLE_EQ(s.materials[0].youngs_modulus, 1e5);
+  EXPECT_DOUBLE_EQ(s.materials[0].poisson_ratio, 0.3);
+  const firn::BodySpec& b = s.bodies[0];
+  EXPECT_EQ(b.shape, firn::Shape::cylinder);
+  EXPECT_EQ(b.axis, 0);
+  EXPECT_DOUBLE_EQ(b.height, 1.0);
+  EXPECT_EQ(b.particles_per_cell, 8);  // 3-D default
+  EXPECT_DOUBLE_EQ(b.jitter, 0.0);
+  EXPECT_EQ(b.seed, 1u);
+  EXPECT_EQ(s.output.directory, "out");
+  EXPECT_DOUBLE_EQ(s.output.interval, 0.01);
+  EXPECT_FALSE(s.output.grid);
+  EXPECT_EQ(s.output.diagnostics_interval, 1);
+  EXPECT_DOUBLE_EQ(s.output.progress_seconds, 5.0);
+}
+
+TEST(SceneParse, TwoDimensionalDefaultsAndFluidDefaults) {
+  const std::string text = edit(edit(example, "particles_per_cell = 4\n", ""), "bulk_modulus = 2e5\ngamma = 7.0\n", "");
+  const firn::Scene s = parse(text);
+  EXPECT_EQ(s.bodies[0].particles_per_cell, 4);  // 2-D default
+  EXPECT_DOUBLE_EQ(s.materials[1].bulk_modulus, 2e5);
+  EXPECT_DOUBLE_EQ(s.materials[1].gamma, 7.0);
+}
+
+TEST(SceneParse, FacesInheritDomainWallAndFriction) {
+  const std::string text = edit(edit(example, "boundary = \"slip\"\nfriction = 0.0", "boundary = \"separate\"\nfriction = 0.3"),
+                                "boundary = \"sticky\"", "friction = 0.7\n[domain.faces.x_upper]\nboundary = \"sticky\"");
+  const firn::Scene s = parse(text);
+  EXPECT_EQ(s.domain.faces[0][0].type, firn::WallType::separate);
+  EXPECT_DOUBLE_EQ(s.domain.faces[0][0].friction, 0.3);
+  EXPECT_EQ(s.domain.faces[1][0].type, firn::WallType::separate);  // y_lower: only friction set
+  EXPECT_DOUBLE_EQ(s.domain.faces[1][0].friction, 0.7);
+  EXPECT_EQ(s.domain.faces[0][1].type, firn::WallType::sticky);
+}
+
+TEST(SceneParse, MaterialsKeepFileOrder) {
+  // toml++ keeps table keys sorted; the body's material index must follow the file instead.
+  const std::string text = edit(edit(example, "[materials.jelly]", "[materials.zeta]"), "material = \"jelly\"",
+                                "material = \"zeta\"");
+  const firn::Scene s = parse(text);
+  EXPECT_EQ(s.materials[0].name, "zeta");
+  EXPECT_EQ(s.materials[1].name, "water");
+  EXPECT_EQ(s.bodies[0].material, 0);
+}
+
+TEST(SceneParse, FixedStepAndSnappedUpper) {
+  const std::string text = edit(edit(example, "dt_max = 1e-3", "dt = 1e-5"), "upper = [1.0, 0.5]", "upper = [1.0000000001, 0.5]");
+  const firn::Scene s = parse(text);
+  ASSERT_TRUE(s.time.dt.has_value());
+  EXPECT_DOUBLE_EQ(*s.time.dt, 1e-5);
+  EXPECT_EQ(s.domain.cells[0], 100);
+  EXPECT_DOUBLE_EQ(s.domain.upper[0], 1.0);  // snapped to lower + cells * cell_size
+}
+
+// --- bad input: every message names the key path and, where it is in the file, the line -----
+
+TEST(SceneErrors, MissingFile) {
+  try {
+    firn::load_scene("/nonexistent/firn/scene.toml");
+    FAIL() << "expected a SceneError";
+  } catch (const SceneError& e) {
+    EXPECT_HAS(e.what(), "/nonexistent/firn/scene.toml: cannot read scene file (");
+  }
+}
+
+TEST(SceneErrors, DirectoryIsNotAScene) {
+  try {
+    firn::load_scene("/tmp");
+    FAIL() << "expected a SceneError";
+  } catch (const SceneError& e) {
+    EXPECT_HAS(e.what(), "/tmp: cannot read scene file (it is a directory)");
+  }
+}
+
+TEST(SceneErrors, TomlSyntaxError) {
+  const std::string text = edit(example, "cell_size = 0.01", "cell_size = = 0.01");
+  expect_error(text, {line_of(text, "cell_size"), ": TOML syntax error: "});
+}
+
+TEST(SceneErrors, UnknownKeyNamesKeyLineAndAllowedKeys) {
+  const std::string text = edit(example, "cell_size = 0.01\n", "cell_size = 0.01\nfoo = 1\n");
+  const std::string msg = error_of(text);
+  EXPECT_EQ(msg, line_of(text, "foo") +
+                     "1: domain.foo: unknown key (allowed: dim, lower, upper, cell_size, boundary, friction, faces)");
+}
+
+TEST(SceneErrors, UnknownTable) {
+  const std::string text = example + "[solver]\nkind = \"cg\"\n";
+  expect_error(text, {line_of(text, "[solver]"), "solver: unknown key", "allowed: domain, time, physics"});
+}
+
+TEST(SceneErrors, UnknownNestedKeys) {
+  std::string text = edit(example, "boundary = \"sticky\"", "boundary = \"sticky\"\ncolour = 1");
+  expect_error(text, {line_of(text, "colour"), "domain.faces.y_lower.colour: unknown key"});
+  text = edit(example, "sort_interval = 5", "sort_interval = 5\nsubsteps = 2");
+  expect_error(text, {line_of(text, "substeps"), "physics.substeps: unknown key"});
+  text = edit(example, "grid = true", "grid = true\nformat = \"vtk\"");
+  expect_error(text, {line_of(text, "format"), "output.format: unknown key"});
+}
+
+TEST(SceneErrors, WrongTypes) {
+  std::string text = edit(example, "dim = 2", "dim = \"two\"");
+  expect_error(text, {line_of(text, "dim ="), "domain.dim: \"two\" is a string, expected an integer"});
+  text = edit(example, "density = 1000.0", "density = \"heavy\"");
+  expect_error(text, {line_of(text, "heavy"), "materials.jelly.density: \"heavy\" is a string, expected a number"});
+  text = edit(example, "model = \"neo_hookean\"", "model = 3");
+  expect_error(text, {line_of(text, "model = 3"), "materials.jelly.model: 3 is an integer, expected a string",
+                      "allowed: neo_hookean, fixed_corotated, fluid"});
+  text = edit(example, "grid = true", "grid = 1");
+  expect_error(text, {line_of(text, "grid ="), "output.grid: 1 is an integer, expected a boolean"});
+  text = edit(example, "sort_interval = 5", "sort_interval = 5.5");
+  expect_error(text, {line_of(text, "sort_interval"), "physics.sort_interval: 5.5 is a float, expected an integer"});
+  text = edit(example, "lower = [0.1, 0.1]", "lower = [0.1, \"a\"]");
+  expect_error(text, {line_of(text, "\"a\""), "bodies.0.lower: element 1 is \"a\""});
+  expect_error("domain = 3\n[time]\nend = 1\n", {"scene.toml:1:10: domain: 3 is an integer, expected a table"});
+}
+
+TEST(SceneErrors, NegativeDensityAndModuli) {
+  std::string text = edit(example, "density = 998.0", "density = -998.0");
+  expect_error(text, {line_of(text, "-998"), "materials.water.density: -998.0 is out of range (allowed: density > 0)"});
+  text = edit(example, "youngs_modulus = 1e5", "youngs_modulus = -1e5");
+  expect_error(text, {line_of(text, "youngs_modulus"), "materials.jelly.youngs_modulus: -1e+05 is out of range",
+                      "youngs_modulus > 0"});
+  text = edit(example, "bulk_modulus = 2e5", "bulk_modulus = 0");
+  expect_error(text, {line_of(text, "bulk_modulus"), "materials.water.bulk_modulus: 0 is out of range"});
+  text = edit(example, "viscosity = 1e-3", "viscosity = -1");
+  expect_error(text, {line_of(text, "viscosity"), "materials.water.viscosity: -1 is out of range (allowed: viscosity >= 0)"});
+}
+
+TEST(SceneErrors, PoissonRatioHalfIsTheDocumentedMessage) {
+  const std::string text = edit(example, "poisson_ratio = 0.3", "poisson_ratio = 0.5");
+  EXPECT_EQ(error_of(text), line_of(text, "poisson_ratio") +
+                                "17: materials.jelly.poisson_ratio: 0.5 is out of range (allowed: -1 < poisson_ratio < 0.5)");
+  expect_error(edit(example, "poisson_ratio = 0.3", "poisson_ratio = -1"), {"materials.jelly.poisson_ratio: -1 is out of range"});
+}
+
+TEST(SceneErrors, CellSizeZeroOrNegative) {
+  std::string text = edit(example, "cell_size = 0.01", "cell_size = 0");
+  expect_error(text, {line_of(text, "cell_size"), "domain.cell_size: 0 is out of range (allowed: cell_size > 0)"});
+  text = edit(example, "cell_size = 0.01", "cell_size = -0.01");
+  expect_error(text, {line_of(text, "cell_size"), "domain.cell_size: -0.01 is out of range"});
+}
+
+TEST(SceneErrors, NonIntegerAndTooFewCells) {
+  std::string text = edit(example, "cell_size = 0.01", "cell_size = 0.03");
+  expect_error(text, {line_of(text, "cell_size"), "domain.cell_size: on axis x", "= 33.33333333 cells", "not a whole number"});
+  text = edit(example, "cell_size = 0.01", "cell_size = 0.5");
+  expect_error(text, {line_of(text, "cell_size"), "domain.cell_size: on axis y", "= 1 cell (", "at least 2 cells"});
+}
+
+TEST(SceneErrors, UpperNotGreaterThanLower) {
+  std::string text = edit(example, "upper = [1.0, 0.5]", "upper = [1.0, 0.0]");
+  expect_error(text, {line_of(text, "upper = [1.0, 0.0]"), "domain.upper: upper 0 is not greater than lower 0 on axis y"});
+  text = edit(example, "upper = [0.3, 0.3]", "upper = [0.05, 0.3]");
+  expect_error(text, {line_of(text, "upper = [0.05"), "bodies.0.upper: upper 0.05 is not greater than lower 0.1 on axis x"});
+}
+
+TEST(SceneErrors, BodyOutsideDomain) {
+  const std::string text = edit(example, "center = [0.7, 0.25]", "center = [0.7, 0.45]");
+  expect_error(text, {line_of(text, "center"), "bodies.1.center: body 1 (sphere) extends outside the domain on axis y",
+                      "[0.35, 0.55]"});
+  const std::string box = edit(example, "lower = [0.1, 0.1]", "lower = [-0.1, 0.1]");
+  expect_error(box, {line_of(box, "lower = [-0.1"), "bodies.0.lower: body 0 (box) extends outside the domain on axis x"});
+}
+
+TEST(SceneErrors, BodyWithNoParticles) {
+  // A disk of radius 0.001 centred between lattice points (spacing 0.01 / 3) holds none.
+  const std::string text = edit(example, "radius = 0.1", "radius = 0.001");
+  expect_error(text, {line_of(text, "[[bodies]]\nmaterial = \"water\""),
+                      "bodies.1: body 1 has no particles: it is smaller than the lattice spacing"});
+}
+
+TEST(SceneErrors, UndefinedMaterialListsDefinedOnes) {
+  const std::string text = edit(example, "material = \"jelly\"", "material = \"stone\"");
+  EXPECT_EQ(error_of(text), line_of(text, "stone") +
+                                "12: bodies.0.material: \"stone\" is not a defined material (allowed: jelly, water)");
+}
+
+TEST(SceneErrors, ParticlesPerCellNotAPower) {
+  std::string text = edit(example, "particles_per_cell = 4", "particles_per_cell = 5");
+  expect_error(text, {line_of(text, "particles_per_cell = 5"), "bodies.0.particles_per_cell: 5 is not k^2", "1, 4, 9, 16"});
+  text = minimal_3d + "particles_per_cell = 9\n";
+  expect_error(text, {line_of(text, "particles_per_cell"), "bodies.0.particles_per_cell: 9 is not k^3", "1, 8, 27"});
+  text = edit(example, "particles_per_cell = 4", "particles_per_cell = 0");
+  expect_error(text, {"bodies.0.particles_per_cell: 0 is out of range"});
+}
+
+TEST(SceneErrors, CylinderIn2D) {
+  const std::string text = edit(example, "shape = \"sphere\"", "shape = \"cylinder\"");
+  expect_error(text, {line_of(text, "cylinder"), "bodies.1.shape: \"cylinder\" is only available in 3-D"});
+}
+
+TEST(SceneErrors, WrongArrayLength) {
+  std::string text = edit(example, "lower = [0.0, 0.0]", "lower = [0.0, 0.0, 0.0]");
+  expect_error(text, {line_of(text, "lower = [0.0, 0.0, 0.0]"), "domain.lower: [0.0, 0.0, 0.0] has 3 elements, expected 2"});
+  text = edit(example, "gravity = [0.0, -9.81]", "gravity = [-9.81]");
+  expect_error(text, {line_of(text, "gravity"), "physics.gravity: [-9.81] has 1 elements, expected 2"});
+  text = edit(example, "velocity = [1.0, 0.0]", "velocity = 1.0");
+  expect_error(text, {line_of(text, "velocity"), "bodies.0.velocity: 1.0 is a float, expected an array of 2 numbers"});
+}
+
+TEST(SceneErrors, KeysOfAnotherModelOrShape) {
+  std::string text = edit(example, "poisson_ratio = 0.3", "poisson_ratio = 0.3\nbulk_modulus = 1e6");
+  expect_error(text, {line_of(text, "bulk_modulus = 1e6"), "materials.jelly.bulk_modulus: unknown key for model \"neo_hookean\"",
+                      "(allowed: model, density, youngs_modulus, poisson_ratio)"});
+  text = edit(example, "velocity = [1.0, 0.0]", "velocity = [1.0, 0.0]\nradius = 0.1");
+  expect_error(text, {line_of(text, "radius = 0.1\n\n"), "bodies.0.radius: unknown key for shape \"box\""});
+}
+
+TEST(SceneErrors, MissingRequiredKeys) {
+  std::string text = edit(example, "end = 0.5\n", "");
+  expect_error(text, {line_of(text, "[time]"), "time.end: missing required key"});
+  text = edit(example, "material = \"water\"\n", "");
+  expect_error(text, {"bodies.1.material: missing required key"});
+  text = edit(example, "radius = 0.1\n", "");
+  expect_error(text, {"bodies.1.radius: missing required key"});
+  expect_error("[time]\nend = 1\n", {"scene.toml: domain: missing required key"});
+}
+
+TEST(SceneErrors, BadChoices) {
+  std::string text = edit(example, "boundary = \"sticky\"", "boundary = \"glue\"");
+  expect_error(text, {line_of(text, "glue"), "domain.faces.y_lower.boundary: \"glue\" is not a valid boundary",
+                      "(allowed: sticky, slip, separate)"});
+  text = edit(example, "transfer = \"apic\"", "transfer = \"sph\"");
+  expect_error(text, {line_of(text, "sph"), "physics.transfer: \"sph\"", "(allowed: mls, apic, pic, flip)"});
+  text = edit(minimal_3d, "axis = \"x\"", "axis = \"w\"");
+  expect_error(text, {line_of(text, "axis"), "bodies.0.axis: \"w\"", "(allowed: x, y, z)"});
+}
+
+TEST(SceneErrors, ZFacesOnlyIn3D) {
+  const std::string text = edit(example, "[domain.faces.y_lower]", "[domain.faces.z_lower]");
+  expect_error(text, {"domain.faces.z_lower: unknown key in 2-D (allowed: x_lower, x_upper, y_lower, y_upper)"});
+  EXPECT_NO_THROW(parse(minimal_3d + "[domain.faces.z_lower]\nboundary = \"sticky\"\n"));
+}
+
+TEST(SceneErrors, TimeRanges) {
+  std::string text = edit(example, "dt_max = 1e-3", "dt = 1.0");
+  expect_error(text, {line_of(text, "dt = 1.0"), "time.dt: 1.0 is larger than time.end = 0.5"});
+  text = edit(example, "cfl = 0.4", "cfl = 1.5");
+  expect_error(text, {line_of(text, "cfl"), "time.cfl: 1.5 is out of range (allowed: 0 < cfl <= 1)"});
+  text = edit(example, "cfl = 0.4", "cfl = 0");
+  expect_error(text, {"time.cfl: 0 is out of range"});
+  text = edit(example, "end = 0.5", "end = -1");
+  expect_error(text, {line_of(text, "end = -1"), "time.end: -1 is out of range"});
+  text = edit(example, "end = 0.5", "end = nan");
+  expect_error(text, {"time.end: nan is out of range"});
+}
+
+TEST(SceneErrors, OtherRanges) {
+  expect_error(edit(example, "jitter = 0.5", "jitter = 1.0"), {"bodies.1.jitter: 1.0 is out of range (allowed: 0 <= jitter < 1)"});
+  expect_error(edit(example, "seed = 42", "seed = -1"), {"bodies.1.seed: -1 is out of range"});
+  expect_error(edit(example, "flip_blend = 0.9", "flip_blend = 1.1"), {"physics.flip_blend: 1.1 is out of range"});
+  expect_error(edit(example, "sort_interval = 5", "sort_interval = -1"), {"physics.sort_interval: -1 is out of range"});
+  expect_error(edit(example, "interval = 0.02", "interval = -0.02"), {"output.interval: -0.02 is out of range"});
+  expect_error(edit(example, "diagnostics_interval = 3", "diagnostics_interval = 0"), {"output.diagnostics_interval: 0"});
+  expect_error(edit(example, "progress_seconds = 2.5", "progress_seconds = 0"), {"output.progress_seconds: 0"});
+  expect_error(edit(example, "friction = 0.0", "friction = -0.1"), {"domain.friction: -0.1 is out of range"});
+  expect_error(edit(example, "dim = 2", "dim = 4"), {"domain.dim: 4 is out of range (allowed: 2 <= dim <= 3)"});
+  expect_error(edit(example, "lower = [0.0, 0.0]", "lower = [0.0, inf]"), {"domain.lower: element 1 is inf"});
+}
+
+TEST(SceneErrors, NoMaterialsOrBodies) {
+  std::string text = edit(minimal_3d, "[materials.snow]\nmodel = \"fixed_corotated\"", "[materials]");
+  expect_error(text, {line_of(text, "[materials]"), "materials: no materials defined"});
+  text = edit(minimal_3d, "[[bodies]]", "[bodies]");
+  expect_error(text, {line_of(text, "[bodies]"), "bodies: {...} is a table, expected a non-empty array of tables"});
+  text = edit(minimal_3d, "[[bodies]]\nmaterial = \"snow\"\nshape = \"cylinder\"\ncenter = [0.5, 0.5, 1.0]\nradius = 0.25\n"
+                           "height = 1.0\naxis = \"x\"\n", "");
+  text = "bodies = []\n" + text;
+  expect_error(text, {"bodies: [] is an array, expected a non-empty array of tables"});
+}
+
+// --- --set overrides ------------------------------------------------------------------------
+
+TEST(SceneOverrides, SetValuesArraysAndNewTables) {
+  const firn::Scene s = parse(example, {"bodies.0.upper=[0.2, 0.4]", "time.end = 2", "output.grid=false",
+                                        "domain.faces.x_upper.boundary=\"separate\"", "materials.water.gamma=3",
+                                        "physics.transfer='flip'"});
+  EXPECT_DOUBLE_EQ(s.bodies[0].upper[0], 0.2);
+  EXPECT_DOUBLE_EQ(s.bodies[0].upper[1], 0.4);
+  EXPECT_DOUBLE_EQ(s.time.end, 2.0);
+  EXPECT_FALSE(s.output.grid);
+  EXPECT_EQ(s.domain.faces[0][1].type, firn::WallType::separate);
+  EXPECT_EQ(s.domain.faces[1][0].type, firn::WallType::sticky);  // the file's y_lower is kept
+  EXPECT_DOUBLE_EQ(s.materials[1].gamma, 3.0);
+  EXPECT_EQ(s.physics.transfer, firn::Transfer::flip);
+}
+
+TEST(SceneOverrides, TextIsTheFinalDocument) {
+  const firn::Scene s = parse(example, {"bodies.1.radius=0.05", "domain.lower.1=-0.5"});
+  EXPECT_NE(s.text, example);
+  const firn::Scene again = parse(s.text);  // what a run stores must reproduce the run
+  EXPECT_DOUBLE_EQ(again.bodies[1].radius, 0.05);
+  EXPECT_DOUBLE_EQ(again.domain.lower[1], -0.5);
+  EXPECT_EQ(again.domain.cells[1], 100);
+  EXPECT_EQ(again.materials[0].name, "jelly");
+  EXPECT_EQ(again.domain.faces[1][0].type, firn::WallType::sticky);
+}
+
+TEST(SceneOverrides, ReplaceAWholeBody) {
+  const firn::Scene s = parse(example, {"bodies.1={material=\"jelly\", shape=\"box\", lower=[0.5,0.1], upper=[0.6,0.2]}"});
+  EXPECT_EQ(s.bodies[1].shape, firn::Shape::box);
+  EXPECT_EQ(s.bodies[1].material, 0);
+}
+
+TEST(SceneOverrides, ErrorsNameTheOverride) {
+  EXPECT_EQ(error_of(example, {"materials.jelly.poisson_ratio=0.6"}),
+            "scene.toml: --set materials.jelly.poisson_ratio: 0.6 is out of range (allowed: -1 < poisson_ratio < 0.5)");
+  expect_error(example, {"scene.toml: --set domain.foo: unknown key"}, {"domain.foo=1"});
+  expect_error(example, {"scene.toml: --set bodies.0.upper: [0.2] has 1 elements, expected 2"}, {"bodies.0.upper=[0.2]"});
+  expect_error(example, {"scene.toml: --set bodies.0.material: \"stone\" is not a defined material"},
+               {"bodies.0.material=\"stone\""});
+  // Caused by an override, reported at a key of the file: the override is named first.
+  expect_error(example, {"scene.toml: --set domain.upper: bodies.1.center: body 1 (sphere) extends outside"},
+               {"domain.upper=[1.0, 0.3]"});
+  expect_error(edit(example, "dt_max = 1e-3", "dt = 1e-3"),
+               {"scene.toml: --set time.end: time.dt: 0.001 is larger than time.end = 1e-04"}, {"time.end=1e-4"});
+  expect_error(example, {"scene.toml: --set time.dt: 0.1 is larger than time.end = 0.01"}, {"time.dt=0.1", "time.end=0.01"});
+  // Tables the override created are attributed to it as well.
+  expect_error(example, {"scene.toml: --set domain.faces.w_lower.boundary: domain.faces.w_lower: unknown key"},
+               {"domain.faces.w_lower.boundary=\"slip\""});
+}
+
+TEST(SceneOverrides, MalformedOverrides) {
+  expect_error(example, {"scene.toml: --set time.end: expected KEY=VALUE"}, {"time.end"});
+  expect_error(example, {"scene.toml: --set =1: empty KEY"}, {"=1"});
+  expect_error(example, {"scene.toml: --set time..end: empty component"}, {"time..end=1"});
+  expect_error(example, {"scene.toml: --set time.end: missing VALUE"}, {"time.end="});
+  expect_error(example, {"scene.toml: --set time.end: cannot parse [1, as a TOML value"}, {"time.end=[1,"});
+  expect_error(example, {"scene.toml: --set time.end: cannot parse sticky as a TOML value"}, {"time.end=sticky"});
+  expect_error(example, {"must be a single TOML value"}, {"time.end=1\nfoo = 2"});
+}
+
+TEST(SceneOverrides, BadPaths) {
+  expect_error(example, {"scene.toml: --set bodies.5.upper: index 5 is out of range (bodies has 2 entries)"},
+               {"bodies.5.upper=[0.2,0.4]"});
+  expect_error(example, {"scene.toml: --set bodies.x.upper: bodies is an array; \"x\" is not an index"},
+               {"bodies.x.upper=[0.2,0.4]"});
+  expect_error(example, {"scene.toml: --set domain.dim.x: domain.dim is an integer"}, {"domain.dim.x=1"});
+  expect_error(example, {"scene.toml: --set colliders.0.radius: index 0 is out of range (colliders does not exist)"},
+               {"colliders.0.radius=1"});
+}
+
+// --- geometry and the particle lattice ------------------------------------------------------
+
+firn::Scene one_body(const std::string& body_keys) {
+  return parse("[domain]\ndim = 2\nlower = [0, 0]\nupper = [1, 1]\ncell_size = 0.01\n[time]\nend = 1\n"
+               "[materials.m]\nmodel = \"fluid\"\n[[bodies]]\nmaterial = \"m\"\n" + body_keys);
+}
+
+TEST(SceneLattice, LatticePerAxis) {
+  EXPECT_EQ(firn::lattice_per_axis(1, 2), 1);
+  EXPECT_EQ(firn::lattice_per_axis(4, 2), 2);
+  EXPECT_EQ(firn::lattice_per_axis(27, 3), 3);
+  EXPECT_EQ(firn::lattice_per_axis(64, 3), 4);
+  EXPECT_DOUBLE_EQ(firn::lattice_coordinate(0.5, 0.1, 2, 1, 2), 0.5 + 2.75 * 0.1);
+}
+
+TEST(SceneLattice, BoxCountIsExact) {
+  firn::Scene s = one_body("shape = \"box\"\nlower = [0.1, 0.1]\nupper = [0.3, 0.3]\nparticles_per_cell = 4\n");
+  EXPECT_EQ(firn::count_body_particles(s, 0), 20u * 20u * 4u);
+  s = one_body("shape = \"box\"\nlower = [0.1, 0.1]\nupper = [0.3, 0.3]\nparticles_per_cell = 1\n");
+  EXPECT_EQ(firn::count_body_particles(s, 0), 400u);
+  // A box not aligned with cells: lattice points (spacing 0.005) at 0.1025 + 0.005 i inside [0.101, 0.119].
+  s = one_body("shape = \"box\"\nlower = [0.101, 0.5]\nupper = [0.119, 0.51]\n");
+  EXPECT_EQ(firn::count_body_particles(s, 0), 4u * 2u);
+}
+
+TEST(SceneLattice, BoxCountAgreesWithBodyContains) {
+  // The separable box count must equal testing every lattice point with body_contains.
+  const firn::Scene s = one_body("shape = \"box\"\nlower = [0.1033, 0.2071]\nupper = [0.3111, 0.2555]\nparticles_per_cell = 9\n");
+  std::size_t n = 0;
+  for (int c0 = 0; c0 < 100; ++c0)
+    for (int c1 = 0; c1 < 100; ++c1)
+      for (int s0 = 0; s0 < 3; ++s0)
+        for (int s1 = 0; s1 < 3; ++s1) {
+          const double x[2] = {firn::lattice_coordinate(0, 0.01, c0, s0, 3), firn::lattice_coordinate(0, 0.01, c1, s1, 3)};
+          n += firn::body_contains(s.bodies[0], 2, x);
+        }
+  EXPECT_EQ(firn::count_body_particles(s, 0), n);
+  EXPECT_GT(n, 0u);
+}
+
+TEST(SceneLattice, DiskCountIsItsArea) {
+  const firn::Scene s = one_body("shape = \"sphere\"\ncenter = [0.5, 0.5]\nradius = 0.1\n");
+  const double expected = M_PI * 0.1 * 0.1 / (0.01 * 0.01) * 4;
+  EXPECT_NEAR(static_cast<double>(firn::count_body_particles(s, 0)), expected, 0.02 * expected);
+}
+
+TEST(SceneLattice, SphereAndCylinderCountsAreTheirVolumes) {
+  firn::Scene s = parse(minimal_3d);
+  const double cyl = M_PI * 0.25 * 0.25 * 1.0 / std::pow(0.05, 3) * 8;
+  EXPECT_NEAR(static_cast<double>(firn::count_body_particles(s, 0)), cyl, 0.03 * cyl);
+  s = parse(edit(edit(minimal_3d, "shape = \"cylinder\"", "shape = \"sphere\""), "height = 1.0\naxis = \"x\"\n",
+                 "particles_per_cell = 27\n"));
+  const double ball = 4.0 / 3.0 * M_PI * std::pow(0.25, 3) / std::pow(0.05, 3) * 27;
+  EXPECT_NEAR(static_cast<double>(firn::count_body_particles(s, 0)), ball, 0.03 * ball);
+}
+
+TEST(SceneLattice, BodyContains) {
+  firn::BodySpec b;
+  b.shape = firn::Shape::box;
+  b.lower = {0, 0, 0};
+  b.upper = {1, 2, 3};
+  const double in[3] = {0.5, 1.5, 2.5}, out[3] = {0.5, 2.5, 2.5};
+  EXPECT_TRUE(firn::body_contains(b, 3, in));
+  EXPECT_FALSE(firn::body_contains(b, 3, out));
+  b.shape = firn::Shape::sphere;
+  b.center = {0, 0, 0};
+  b.radius = 1;
+  const double near[2] = {0.6, 0.6}, far[2] = {0.8, 0.8};
+  EXPECT_TRUE(firn::body_contains(b, 2, near));
+  EXPECT_FALSE(firn::body_contains(b, 2, far));
+  b.shape = firn::Shape::cylinder;
+  b.axis = 1;  // along y
+  b.height = 4;
+  const double on_axis[3] = {0.5, 1.9, 0.5}, past_end[3] = {0, 2.1, 0}, outside[3] = {0.8, 0, 0.8};
+  EXPECT_TRUE(firn::body_contains(b, 3, on_axis));
+  EXPECT_FALSE(firn::body_contains(b, 3, past_end));
+  EXPECT_FALSE(firn::body_contains(b, 3, outside));
+}
+
+// --- the bad-input files used by the CLI test (tests/bad_input_cli.py) ----------------------
+
+TEST(SceneBadInputFiles, EveryBadFileIsRejectedAndGoodParses) {
+  namespace fs = std::filesystem;
+  const fs::path dir = FIRN_BAD_INPUTS_DIR;
+  EXPECT_NO_THROW(firn::load_scene((dir / "good.toml").string()));
+  int bad = 0;
+  for (const auto& entry : fs::directory_iterator(dir)) {
+    if (entry.path().extension() != ".toml" || entry.path().filename() == "good.toml") continue;
+    ++bad;
+    try {
+      firn::load_scene(entry.path().string());
+      ADD_FAILURE() << entry.path() << " was accepted";
+    } catch (const SceneError& e) {
+      EXPECT_HAS(e.what(), entry.path().string());  // every message names the file
+    }
+  }
+  EXPECT_GE(bad, 15);
+}
+
+}  // namespace

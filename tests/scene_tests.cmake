@@ -1,0 +1,7 @@
+# Scene parsing tests: need only firn_scene (toml++), not the solver.
+add_executable(scene_test ${CMAKE_CURRENT_SOURCE_DIR}/scene_test.cpp)
+target_link_libraries(scene_test PRIVATE firn_scene GTest::gtest GTest::gtest_main)
+# The bad-input scene files, so the test can check each one is rejected.
+target_compile_definitions(scene_test PRIVATE
+  FIRN_BAD_INPUTS_DIR="${CMAKE_CURRENT_SOURCE_DIR}/bad_inputs")
+gtest_discover_tests(scene_test)
