@@ -21,6 +21,7 @@ As a command:  firn_frames.py out/            (list frames, summarise the last)
 import argparse
 import os
 import sys
+import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from typing import Dict, List, Tuple
@@ -136,7 +137,9 @@ def load_diagnostics(directory) -> np.ndarray:
     with open(path) as f:
         names = f.readline().strip().split(",")
     dtype = [(n, np.int64 if n in _INTEGER_COLUMNS else np.float64) for n in names]
-    return np.loadtxt(path, delimiter=",", skiprows=1, dtype=dtype, ndmin=1)
+    with warnings.catch_warnings():  # a run that has not reached its first row yet
+        warnings.filterwarnings("ignore", message=".*input contained no data")
+        return np.loadtxt(path, delimiter=",", skiprows=1, dtype=dtype, ndmin=1)
 
 
 def summarize(frame: Dict[str, object]) -> str:

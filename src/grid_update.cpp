@@ -3,7 +3,9 @@
 namespace firn {
 
 template <int dim>
-void explicit_grid_update(const Grid<dim>& grid, double dt, const Vec<dim>& gravity, bool flip, double* owned) {
+void explicit_grid_update(const Grid<dim>& grid, double dt, const Vec<dim>& gravity, double damping, bool flip,
+                          double* owned) {
+  const double drag = 1.0 / (1.0 + damping * dt);
   const int dof = grid.dof();
   const PetscInt n = grid.owned().count();
   for (PetscInt k = 0; k < n; ++k) {
@@ -18,15 +20,15 @@ void explicit_grid_update(const Grid<dim>& grid, double dt, const Vec<dim>& grav
     const Vec<dim> momentum = v;
     if (flip) {
       Eigen::Map<Vec<dim>> slot(node + 1 + dim);  // force impulse in, old velocity out
-      v = (momentum + slot) / m + dt * gravity;
+      v = ((momentum + slot) / m + dt * gravity) * drag;
       slot = momentum / m;
     } else {
-      v = momentum / m + dt * gravity;
+      v = (momentum / m + dt * gravity) * drag;
     }
   }
 }
 
-template void explicit_grid_update<2>(const Grid<2>&, double, const Vec<2>&, bool, double*);
-template void explicit_grid_update<3>(const Grid<3>&, double, const Vec<3>&, bool, double*);
+template void explicit_grid_update<2>(const Grid<2>&, double, const Vec<2>&, double, bool, double*);
+template void explicit_grid_update<3>(const Grid<3>&, double, const Vec<3>&, double, bool, double*);
 
 }  // namespace firn

@@ -16,11 +16,13 @@
 #endif
 
 #include <algorithm>
+#include <cctype>
 #include <cerrno>
 #include <climits>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <locale>
 #include <numeric>
 #include <sstream>
 #include <stdexcept>
@@ -266,9 +268,12 @@ std::string validate_fields(const std::vector<ParticleField>& fields, std::size_
   for (std::size_t i = 0; i < fields.size(); ++i) {
     const auto& f = fields[i];
     const std::string where = file + ": field '" + f.name + "'";
-    if (f.name.empty() || f.name.find('/') != std::string::npos || f.name == "." ||
-        f.name == kConnectivity) {
-      return where + ": invalid or reserved dataset name";
+    // Names go verbatim into HDF5 paths and XDMF attributes: keep them plain.
+    const bool plain = std::all_of(f.name.begin(), f.name.end(), [](unsigned char c) {
+      return std::isalnum(c) || c == '_' || c == '-' || c == '.';
+    });
+    if (f.name.empty() || !plain || f.name == "." || f.name == ".." || f.name == kConnectivity) {
+      return where + ": invalid or reserved dataset name (use letters, digits, _ - .)";
     }
     for (std::size_t j = 0; j < i; ++j) {
       if (fields[j].name == f.name) return where + ": given twice";
@@ -479,7 +484,8 @@ void Output::write_particles(int frame, long step, double time, std::size_t n_lo
 
   // 1. Arguments: local checks, then the same frame/step/time/fields on every rank (a
   //    mismatch would otherwise hang or corrupt the collective write).
-  std::string error = validate_fields(fields, n_local, dim_, file);
+  std::string error = frame < 0 ? file + ": negative frame number"
+                                 : validate_fields(fields, n_local, dim_, file);
   const std::string signature = write_signature(frame, step, time, fields);
   const std::string reference = bcast_string(comm_, signature, 0, file);
   if (error.empty() && signature != reference) {
@@ -489,16 +495,13 @@ void Output::write_particles(int frame, long step, double time, std::size_t n_lo
   agree_or_throw(comm_, error, file);
 
   // 2. This rank's rows: offset = sum of n_local over lower ranks.
-  Slab slab;
   unsigned long long local = n_local, offset = 0, total = 0;
   check_mpi(MPI_Exscan(&local, &offset, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, comm_), "MPI_Exscan",
             file);
   if (rank_ == 0) offset = 0;  // MPI leaves rank 0's Exscan result undefined
   check_mpi(MPI_Allreduce(&local, &total, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, comm_),
             "MPI_Allreduce", file);
-  slab.offset = offset;
-  slab.n_local = local;
-  slab.n_total = total;
+  const Slab slab{offset, local, total};
 
   // 3. Collective write under the temporary name. HDF5 failures here are normally
   //    collective themselves (file creation, metadata), so all ranks reach agree_or_throw.
@@ -506,35 +509,49 @@ void Output::write_particles(int frame, long step, double time, std::size_t n_lo
     QuietHdf5 quiet;
     write_frame_file(comm_, dim_, tmp_path.string(), file, step, time, slab, fields);
   });
-  agree_or_throw(comm_, error, file);
+  try {
+    agree_or_throw(comm_, error, file);
+  } catch (...) {
+    if (rank_ == 0) std::remove(tmp_path.c_str());  // best effort: a partial file is useless
+    throw;
+  }
 
-  // 4. Only a complete, closed file gets the final name; then the index is rewritten.
+  // 4. Only a complete, closed file gets the final name (rename is atomic, so readers
+  //    never see a partial frame under it); then the index is rewritten.
   check_mpi(MPI_Barrier(comm_), "MPI_Barrier", file);
-  Frame entry{frame, time, total, step, fields};
-  for (auto& f : entry.fields) f.data = nullptr;  // the caller's buffers are not ours to keep
-  frames_.erase(std::remove_if(frames_.begin(), frames_.end(),
-                               [&](const Frame& f) { return f.frame == frame; }),
-                frames_.end());
-  frames_.push_back(entry);
-  std::stable_sort(frames_.begin(), frames_.end(), [](const Frame& a, const Frame& b) {
-    return a.time < b.time || (a.time == b.time && a.frame < b.frame);
-  });
-  last_fields_ = entry.fields;
   if (rank_ == 0) {
     error = capture_error([&] {
       if (std::rename(tmp_path.c_str(), final_path.c_str()) != 0) {
         throw std::runtime_error(file + ": rename from " + tmp_path.string() +
                                  " failed: " + std::strerror(errno));
       }
-      write_xdmf();
     });
   }
   agree_or_throw(comm_, error, file);
+  remember_frame(frame, step, time, total, fields);
+  if (rank_ == 0) error = capture_error([&] { write_xdmf(); });
+  agree_or_throw(comm_, error, file);
+}
+
+void Output::remember_frame(int frame, long step, double time, unsigned long long n_total,
+                            const std::vector<ParticleField>& fields) {
+  Frame entry{frame, time, n_total, step, fields};
+  for (auto& f : entry.fields) f.data = nullptr;  // the caller's buffers are not ours to keep
+  last_fields_ = entry.fields;
+  // Rewriting a frame number (e.g. after a restart) replaces its entry.
+  frames_.erase(std::remove_if(frames_.begin(), frames_.end(),
+                               [&](const Frame& f) { return f.frame == frame; }),
+                frames_.end());
+  frames_.push_back(std::move(entry));
+  std::stable_sort(frames_.begin(), frames_.end(), [](const Frame& a, const Frame& b) {
+    return a.time < b.time || (a.time == b.time && a.frame < b.frame);
+  });
 }
 
 void Output::write_xdmf() {
   std::ostringstream x;
-  x.precision(17);
+  x.imbue(std::locale::classic());  // no digit grouping, '.' decimal point, whatever the app set
+  x.precision(17);                  // times round-trip
   x << "<?xml version=\"1.0\" ?>\n"
     << "<!DOCTYPE Xdmf SYSTEM \"Xdmf.dtd\" []>\n"
     << "<Xdmf Version=\"2.0\">\n"

@@ -307,19 +307,18 @@ class Checker {
 
   [[noreturn]] void fail(const toml::source_region* src, const std::string& path,
                          const std::string& problem) const {
-    std::string msg = file_ + ": ";
-    std::string shown_path = path;
+    std::string where = file_;
+    bool show_path = !path.empty();
     if (src && src->path && *src->path != file_) {
-      // From a --set override: there is no line to point at; name the override instead.
+      // From a --set override: there is no line to point at; name the override instead
+      // (and the key only if it is not the override's own key).
       const std::string& label = *src->path;  // "--set KEY"
-      msg += label + ": ";
-      if (label == "--set " + path) shown_path.clear();
+      where += ": " + label;
+      show_path = show_path && label != "--set " + path;
     } else if (src && src->begin.line > 0) {
-      msg = file_ + ":" + std::to_string(src->begin.line) + ":" + std::to_string(src->begin.column) +
-            ": ";
+      where += ":" + std::to_string(src->begin.line) + ":" + std::to_string(src->begin.column);
     }
-    if (!shown_path.empty()) msg += shown_path + ": ";
-    throw SceneError(msg + problem);
+    throw SceneError(where + ": " + (show_path ? path + ": " : "") + problem);
   }
 
   [[noreturn]] void fail(const toml::node* at, const std::string& path,
@@ -570,13 +569,14 @@ TimeSpec read_time(const Checker& c, const toml::table& t) {
 
 PhysicsSpec read_physics(const Checker& c, const toml::table& t, int dim) {
   const std::string p = "physics";
-  c.check_keys(t, p, {"gravity", "transfer", "flip_blend", "sort_interval"});
+  c.check_keys(t, p, {"gravity", "transfer", "flip_blend", "sort_interval", "damping"});
   PhysicsSpec s;
   s.gravity = c.vector(t, "gravity", p, dim, std::array<double, 3>{0, 0, 0});
   s.transfer = c.choice(t, "transfer", p, {Transfer::mls, Transfer::apic, Transfer::pic, Transfer::flip},
                         std::optional<Transfer>(Transfer::mls));
   s.flip_blend = c.number(t, "flip_blend", p, 0.95, Range{0, 1});
   s.sort_interval = c.small_integer(t, "sort_interval", p, 10, non_negative());
+  s.damping = c.number(t, "damping", p, 0.0, non_negative());
   return s;
 }
 

@@ -212,7 +212,7 @@ void Simulation<dim>::step(double dt) {
   }
   {
     Phase phase(ev.grid_update);
-    explicit_grid_update<dim>(*grid_, dt, gravity_, transfer_.scheme == Transfer::flip, owned);
+    explicit_grid_update<dim>(*grid_, dt, gravity_, scene_.physics.damping, transfer_.scheme == Transfer::flip, owned);
   }
   {
     Phase phase(ev.boundaries);

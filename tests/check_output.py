@@ -18,7 +18,7 @@ import sys
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "postprocess"))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.realpath(__file__)), "..", "postprocess"))
 import firn_frames  # noqa: E402
 
 # XDMF (NumberType, Precision) -> acceptable numpy dtypes of the stored dataset. 64-bit

@@ -242,7 +242,7 @@ firn::DiagnosticsRow diagnostics_row(int k) {
   row.momentum[0] = -1e-300;
   row.momentum[1] = 0.1;
   row.momentum[2] = 3.0;
-  row.kinetic = M_PI;
+  row.kinetic = 3.141592653589793;
   row.elastic = 1e300;
   row.gravitational = -2.5;
   row.max_speed = 4.9e-324;
@@ -313,7 +313,9 @@ TEST_P(WriteFrames, ReadBackEveryValue) {
     EXPECT_EQ(parse_double(cells[4]), row.mass);
     EXPECT_EQ(parse_double(cells[5]), row.momentum[0]);
     const std::size_t e = dim == 3 ? 8 : 7;  // first column after the momentum
-    if (dim == 3) EXPECT_EQ(parse_double(cells[7]), row.momentum[2]);
+    if (dim == 3) {
+      EXPECT_EQ(parse_double(cells[7]), row.momentum[2]);
+    }
     EXPECT_EQ(parse_double(cells[e]), row.kinetic);
     EXPECT_EQ(parse_double(cells[e + 1]), row.elastic);
     EXPECT_EQ(parse_double(cells[e + 3]), row.max_speed);
@@ -377,6 +379,23 @@ TEST(Output, BadFieldsThrowOnEveryRank) {
   EXPECT_FALSE(fs::exists(fs::path(dir) / "particles_000009.h5"));
   EXPECT_FALSE(fs::exists(fs::path(dir) / "particles_000009.h5.tmp"));
   EXPECT_TRUE(fs::exists(fs::path(dir) / "particles_000001.h5"));
+}
+
+TEST(Output, HDF5FailureThrowsOnEveryRankNamingFileAndCall) {
+  const int rank = rank_of(), size = size_of();
+  const std::string dir = scratch("vanished");
+  firn::Output out(MPI_COMM_WORLD, dir, 3);
+  if (rank == 0) fs::remove_all(dir);  // H5Fcreate of the frame file must now fail
+  MPI_Barrier(MPI_COMM_WORLD);
+  const Particles mine(3, rank, size, 0);
+  try {
+    out.write_particles(0, 0, 0.0, mine.size(), mine.fields());
+    ADD_FAILURE() << "no exception";
+  } catch (const std::runtime_error& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find(dir + "/particles_000000.h5"), std::string::npos) << what;
+    EXPECT_NE(what.find("H5Fcreate"), std::string::npos) << what;
+  }
 }
 
 TEST(Output, UncreatableDirectoryThrowsOnEveryRank) {

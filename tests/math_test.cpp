@@ -22,6 +22,7 @@ namespace {
 using firn::CubicBSpline;
 using firn::Mat;
 using firn::QuadraticBSpline;
+using firn::Vec;
 
 // Valid offset range [lo, hi) of each kernel, as documented in math.hpp.
 template <class K>
@@ -142,9 +143,9 @@ TYPED_TEST(KernelTest, SecondMomentMatchesInertiaInv) {
 // dw against central finite differences of w. h = 1e-5: truncation error h^2/6 max|w'''|
 // <= 1e-10/6 * 3 (w''' = 0 for quadratic pieces, |w'''| <= 3 for cubic) and rounding error
 // ~1e-16/h = 1e-11, so 1e-7 has a wide margin; a wrong sign or factor in dw gives >= 1e-2.
-// Near the ends of the range fx +- h leaves [lo, hi), which is fine: the formulas are the
-// kernel's pieces, valid on both sides (the B-splines are C^1 (quadratic) / C^2 (cubic)
-// across knots, so the central difference across a knot is still accurate to O(h)/O(h^2)).
+// Near the ends of the range fx +- h leaves [lo, hi), which is fine: the quadratic weights are
+// single polynomials in fx, and the cubic B-spline is C^2 across its knots (integer fx), so the
+// central difference there is still O(h^2) accurate.
 TYPED_TEST(KernelTest, DerivativeMatchesFiniteDifference) {
   using K = TypeParam;
   const double h = 1e-5;
@@ -154,8 +155,6 @@ TYPED_TEST(KernelTest, DerivativeMatchesFiniteDifference) {
     K::weights(fx + h, wp, scratch);
     K::weights(fx - h, wm, scratch);
     for (int a = 0; a < K::support; ++a) {
-      // Quadratic: the pieces w[0], w[2] have a kink at fx = 0.5 / 1.5 respectively only in
-      // the full B-spline, not in math.hpp's single-polynomial formulas, so no exception needed.
       EXPECT_NEAR(dw[a], (wp[a] - wm[a]) / (2 * h), 1e-7) << "fx = " << fx << " a = " << a;
     }
   }
@@ -193,7 +192,7 @@ TEST(Kernel, HandValuesOnNode) {
   EXPECT_NEAR(w[0], 0.125, kExact);
   EXPECT_NEAR(w[1], 0.75, kExact);
   EXPECT_NEAR(w[2], 0.125, kExact);
-  EXPECT_NEAR(dw[0], -0.5, kExact);  // N'(-1) = +1/2 seen from the node: w0' = -(1.5 - fx)
+  EXPECT_NEAR(dw[0], -0.5, kExact);  // w0 = (1.5 - fx)^2 / 2, w0' = -(1.5 - fx)
   EXPECT_NEAR(dw[1], 0.0, kExact);
   EXPECT_NEAR(dw[2], 0.5, kExact);
 
@@ -287,9 +286,6 @@ void known_factors(unsigned seed) {
     EXPECT_LT((firn::polar_rotation<dim>(F) - Q).norm(), 1e-12) << "F =\n" << F;
   }
 }
-template <int dim>
-using Vec = firn::Vec<dim>;
-
 TEST(PolarRotation, KnownFactors2D) { known_factors<2>(23); }
 TEST(PolarRotation, KnownFactors3D) { known_factors<3>(24); }
 

@@ -63,7 +63,7 @@ const char* moving_3d = R"(
 [domain]
 dim = 3
 lower = [0.0, 0.0, 0.0]
-upper = [0.5, 0.4, 0.4]
+upper = [0.48, 0.4, 0.4]
 cell_size = 0.04
 boundary = "slip"
 [time]
@@ -86,7 +86,7 @@ velocity = [2.0, 0.5, -1.0]
 [[bodies]]
 material = "jelly"
 shape = "cylinder"
-center = [0.38, 0.2, 0.2]
+center = [0.36, 0.2, 0.2]
 radius = 0.08
 height = 0.2
 axis = "y"

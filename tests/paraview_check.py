@@ -16,7 +16,7 @@ import sys
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "postprocess"))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.realpath(__file__)), "..", "postprocess"))
 import firn_frames  # noqa: E402
 
 try:
@@ -68,7 +68,7 @@ def check_time_step(reader, ref, problems):
     checks += [(name, vtk_to_numpy(point_data.GetArray(name)), expected_array(frame[name], dim))
                for name in sorted(fields & got_names)]
     for name, got, want in checks:
-        got = got.reshape(want.shape[0], -1) if want.ndim > 1 else got
+        # vtk_to_numpy gives (tuples, components): the shape checks VTK's own split.
         if got.shape != want.shape or not np.array_equal(got.astype(want.dtype), want):
             problems.append(f"{where}: {name} differs from the HDF5 data "
                             f"(ParaView {got.dtype}{got.shape}, file {want.dtype}{want.shape})")

@@ -453,6 +453,8 @@ TEST(SceneErrors, TimeRanges) {
   expect_error(text, {line_of(text, "end = -1"), "time.end: -1 is out of range"});
   text = edit(example, "end = 0.5", "end = nan");
   expect_error(text, {"time.end: nan is out of range"});
+  text = edit(example, "end = 0.5", "end = inf");
+  expect_error(text, {"time.end: inf is out of range"});
 }
 
 TEST(SceneErrors, OtherRanges) {

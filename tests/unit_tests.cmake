@@ -1,0 +1,8 @@
+# Serial unit tests of the pure header-level parts of the solver (no MPI run needed):
+#   math_test       B-spline kernels (unity, linear completeness, second moment, dw), polar_rotation
+#   materials_test  NeoHookean / FixedCorotated / Fluid: zero stress at rest, P = dpsi/dF,
+#                   frame indifference, small-strain limit, Tait EOS, viscosity, Lame parameters
+#   boundary_test   collide(): sticky / slip / separate, Coulomb friction, moving obstacles
+firn_unit_test(math_test ${CMAKE_CURRENT_SOURCE_DIR}/math_test.cpp)
+firn_unit_test(materials_test ${CMAKE_CURRENT_SOURCE_DIR}/materials_test.cpp)
+firn_unit_test(boundary_test ${CMAKE_CURRENT_SOURCE_DIR}/boundary_test.cpp)

@@ -8,8 +8,10 @@ namespace firn {
 
 /// `owned` holds grid.dof() doubles per owned node. On entry: mass, momentum (+ for FLIP the
 /// force impulse); on exit: mass, new velocity (+ for FLIP the old velocity). Empty nodes get
-/// zero velocity.
+/// zero velocity. `damping` (1/s) divides the new velocity by 1 + damping dt: a linear drag,
+/// unconditionally stable, that lets a scene settle into equilibrium (it does not change it).
 template <int dim>
-void explicit_grid_update(const Grid<dim>& grid, double dt, const Vec<dim>& gravity, bool flip, double* owned);
+void explicit_grid_update(const Grid<dim>& grid, double dt, const Vec<dim>& gravity, double damping, bool flip,
+                          double* owned);
 
 }  // namespace firn

@@ -64,7 +64,9 @@ class Output {
     long step;
     std::vector<ParticleField> fields;  // names/shapes/types of this frame (data == nullptr)
   };
-  void write_xdmf();
+  void remember_frame(int frame, long step, double time, unsigned long long n_total,
+                      const std::vector<ParticleField>& fields);
+  void write_xdmf();  // rank 0 only; atomically rewrites particles.xmf from frames_
 
   MPI_Comm comm_;
   int rank_ = 0;

@@ -50,6 +50,7 @@ struct PhysicsSpec {
   Transfer transfer = Transfer::mls;
   double flip_blend = 0.95;
   int sort_interval = 10;  // steps between sorts by cell (0 = never)
+  double damping = 0.0;    // 1/s: grid velocity damping for quasi-static settling (0 = none)
 };
 
 struct MaterialSpec {

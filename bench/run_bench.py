@@ -1,0 +1,400 @@
+#!/usr/bin/env python3
+"""Firn benchmark: throughput and memory of Firn against a plain serial MLS-MPM loop.
+
+Runs, interleaved so that machine noise hits every configuration alike, N times each:
+  refmpm   the serial reference kernel (/work/shared/bench/refmpm.cpp, built with -O3 -march=native)
+  firn-1   Firn on 1 MPI rank
+  firn-2   Firn on 2 MPI ranks
+  baseline Firn on 1 rank on a tiny grid (8^3 cells, 512 particles): the library footprint
+           (MPI + PETSc + HDF5 + executable) that is paid whatever the problem size
+and prints medians of particle-steps per second, the ratios against the targets, and the peak
+memory per particle. It is a measurement, not a test: it exits 0 when targets are missed (and
+says MISSED), and non-zero only when a program fails to build or run.
+
+Usage: /usr/bin/python3 bench/run_bench.py --build build [--repeats 3] [--grid 64] [--steps 30]
+Standard library only.
+"""
+import argparse
+import datetime
+import math
+import os
+import re
+import shlex
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+try:
+    import tomllib  # Python >= 3.11
+except ImportError:  # pragma: no cover
+    tomllib = None
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+DEFAULT_REFMPM_SRC = "/work/shared/bench/refmpm.cpp"
+
+# --model NAME -> (refmpm model argument, Firn scene file in bench/)
+MODELS = {
+    "neohookean": ("neohookean", "neohookean_cube.toml"),
+    # "snow": ("snow", "snow_cube.toml"),  # once refmpm and Firn have a snow model
+}
+
+TARGETS = {
+    "firn1_over_refmpm": (">=", 1.5, "aim 2.0"),
+    "firn2_over_firn1": (">=", 1.7, ""),
+    "bytes_per_particle": ("<=", 300.0, ""),
+}
+
+# Each measured process runs under a wrapper writing "peak_RSS_kB wall_s user_s sys_s" to a file:
+# GNU time when installed, else this Python wrapper (ru_maxrss of RUSAGE_CHILDREN is the largest
+# RSS of any waited-for descendant, in kB on Linux).
+PY_RSS_WRAPPER = (
+    "import resource,subprocess,sys,time\n"
+    "t=time.monotonic();r=subprocess.call(sys.argv[2:]);t=time.monotonic()-t\n"
+    "u=resource.getrusage(resource.RUSAGE_CHILDREN)\n"
+    "open(sys.argv[1],'w').write('%d %.2f %.2f %.2f\\n'%(u.ru_maxrss,t,u.ru_utime,u.ru_stime))\n"
+    "sys.exit(r)\n"
+)
+
+
+class RunFailed(Exception):
+    pass
+
+
+def log(msg=""):
+    print(msg, flush=True)
+
+
+# --- machine ------------------------------------------------------------------------------
+
+def machine_info():
+    cpu = "unknown"
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.lower().startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    try:
+        nproc = len(os.sched_getaffinity(0))
+    except AttributeError:
+        nproc = os.cpu_count() or 0
+    return {"nproc": nproc, "cpu": cpu, "host": os.uname().nodename}
+
+
+def loadavg():
+    try:
+        with open("/proc/loadavg") as f:
+            return " ".join(f.read().split()[:3])
+    except OSError:
+        return "?"
+
+
+# --- memory measurement -------------------------------------------------------------------
+
+def rss_prefix(out_file):
+    """Command prefix that writes the peak RSS in kB of the wrapped command to out_file."""
+    gnu_time = "/usr/bin/time"
+    if os.access(gnu_time, os.X_OK):
+        return [gnu_time, "-f", "%M %e %U %S", "-o", out_file]
+    return [sys.executable, "-c", PY_RSS_WRAPPER, out_file]
+
+
+def read_rss(path):
+    """(peak RSS kB, wall s, cpu s = user + sys) from the wrapper's file."""
+    # GNU time prepends "Command exited with non-zero status N" on failure: take the last line.
+    with open(path) as f:
+        rows = re.findall(r"^\s*(\d+) ([\d.]+) ([\d.]+) ([\d.]+)\s*$", f.read(), re.M)
+    if not rows:
+        raise RunFailed("no RSS figure in " + path)
+    kb, wall, user, sys_ = rows[-1]
+    return int(kb), float(wall), float(user) + float(sys_)
+
+
+# --- scene --------------------------------------------------------------------------------
+
+def scene_parameters(scene_path, grid, steps):
+    """cell_size, dt, end for --grid/--steps: dt = 0.3 dx / c, c the P-wave speed of the material."""
+    E, nu, rho, lo, hi = 1e5, 0.3, 1000.0, 0.0, 1.0
+    if tomllib is not None:
+        with open(scene_path, "rb") as f:
+            doc = tomllib.load(f)
+        mat = next(iter(doc["materials"].values()))
+        E = float(mat.get("youngs_modulus", E))
+        nu = float(mat.get("poisson_ratio", nu))
+        rho = float(mat.get("density", rho))
+        lo = float(doc["domain"]["lower"][0])
+        hi = float(doc["domain"]["upper"][0])
+    mu = E / (2 * (1 + nu))
+    la = E * nu / ((1 + nu) * (1 - 2 * nu))
+    c = math.sqrt((la + 2 * mu) / rho)
+    dx = (hi - lo) / grid
+    dt = 0.3 * dx / c
+    return dx, dt, steps * dt
+
+
+# --- runs ---------------------------------------------------------------------------------
+
+def run(cmd, timeout, env=None):
+    t0 = time.monotonic()
+    try:
+        p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                           timeout=timeout, env=env)
+    except subprocess.TimeoutExpired as e:
+        raise RunFailed("timed out after %g s: %s" % (timeout, shlex.join(cmd))) from e
+    wall = time.monotonic() - t0
+    if p.returncode != 0:
+        tail = "\n".join(p.stdout.splitlines()[-25:])
+        raise RunFailed("exit status %d: %s\n%s" % (p.returncode, shlex.join(cmd), tail))
+    return p.stdout, wall
+
+
+def build_refmpm(src, build_dir, cxx):
+    exe = os.path.join(build_dir, "refmpm")
+    if os.path.exists(exe) and os.path.getmtime(exe) >= os.path.getmtime(src):
+        return exe
+    os.makedirs(build_dir, exist_ok=True)
+    cmd = [cxx, "-O3", "-march=native", "-std=c++17", "-o", exe, src]
+    log("building refmpm: " + shlex.join(cmd))
+    p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    if p.returncode != 0:
+        raise RunFailed("refmpm build failed: %s\n%s" % (shlex.join(cmd), p.stdout))
+    return exe
+
+
+def run_refmpm(exe, model, grid, steps, timeout):
+    tmp = tempfile.mkdtemp(prefix="firn-bench-ref-", dir="/tmp")
+    try:
+        rss_file = os.path.join(tmp, "rss")
+        out, wall = run(rss_prefix(rss_file) + [exe, model, str(grid), str(steps)], timeout)
+        m = re.search(r"particle_steps_per_s=(\S+)", out)
+        n = re.search(r"particles=(\d+)", out)
+        if not m or not n:
+            raise RunFailed("refmpm printed no particle_steps_per_s:\n" + out)
+        kb, pwall, cpu = read_rss(rss_file)
+        return {"ps": float(m.group(1)), "particles": int(n.group(1)), "rss_kB": kb, "wall": wall,
+                "cpu_share": cpu / pwall if pwall > 0 else float("nan")}
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def firn_command(args, firn, scene, np_, overrides, rss_dir, out_dir, extra=()):
+    """mpirun ... sh -c 'WRAPPER rss_dir/rss.<rank> "$@"' sh firn scene --set ... --output out_dir"""
+    rank = "${OMPI_COMM_WORLD_RANK:-${PMI_RANK:-$$}}"
+    words = []
+    for w in rss_prefix("@@FILE@@"):  # each rank runs under its own RSS wrapper
+        words.append('"%s/rss.%s"' % (rss_dir, rank) if w == "@@FILE@@" else shlex.quote(w))
+    shell = " ".join(words) + ' "$@"'
+    cmd = shlex.split(args.mpirun) + ["-n", str(np_), "sh", "-c", shell, "sh", firn, scene]
+    for o in overrides:
+        cmd += ["--set", o]
+    cmd += ["--output", out_dir]
+    cmd += list(extra)
+    return cmd
+
+
+def run_firn(args, firn, scene, np_, overrides, timeout):
+    tmp = tempfile.mkdtemp(prefix="firn-bench-", dir="/tmp")
+    try:
+        out_dir = os.path.join(tmp, "out")
+        cmd = firn_command(args, firn, scene, np_, overrides, tmp, out_dir)
+        out, wall = run(cmd, timeout)
+        m = re.search(r"summary: steps=(\d+) particles=(\d+) stepping_seconds=(\S+) "
+                      r"particle_steps_per_second=(\S+)", out)
+        if not m:
+            raise RunFailed("no summary line from: %s\n%s" % (shlex.join(cmd), out[-3000:]))
+        ranks = [read_rss(os.path.join(tmp, f)) for f in sorted(os.listdir(tmp)) if f.startswith("rss.")]
+        if len(ranks) != np_:
+            raise RunFailed("expected %d RSS figures, got %d" % (np_, len(ranks)))
+        rss = [r[0] for r in ranks]
+        # CPU share: CPU seconds / wall seconds per rank (1.0 = the rank had a core to itself).
+        share = statistics.mean(r[2] / r[1] for r in ranks if r[1] > 0)
+        return {"steps": int(m.group(1)), "particles": int(m.group(2)), "seconds": float(m.group(3)),
+                "ps": float(m.group(4)), "rss_kB": max(rss), "rss_sum_kB": sum(rss), "wall": wall,
+                "cpu_share": share, "cmd": cmd}
+    finally:
+        if not args.keep:
+            shutil.rmtree(tmp, ignore_errors=True)
+        else:
+            log("  kept " + tmp)
+
+
+# --- report -------------------------------------------------------------------------------
+
+def med(rows, key):
+    vals = [r[key] for r in rows]
+    return statistics.median(vals) if vals else float("nan")
+
+
+def spread(rows, key):
+    vals = [r[key] for r in rows]
+    return (min(vals), max(vals)) if vals else (float("nan"), float("nan"))
+
+
+def verdict(name, value):
+    op, limit, _ = TARGETS[name]
+    if value != value:  # nan
+        return "n/a"
+    ok = value >= limit if op == ">=" else value <= limit
+    return "MET" if ok else "MISSED"
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--build", required=True, help="build directory holding the firn executable")
+    ap.add_argument("--repeats", type=int, default=3, help="runs per configuration (default 3)")
+    ap.add_argument("--grid", type=int, default=64, help="cells per axis (default 64)")
+    ap.add_argument("--steps", type=int, default=30, help="time steps (default 30)")
+    ap.add_argument("--model", default="neohookean", choices=sorted(MODELS), help="material model")
+    ap.add_argument("--scene", help="Firn scene (default bench/<model>_cube.toml)")
+    ap.add_argument("--refmpm-src", default=DEFAULT_REFMPM_SRC, help="reference kernel source")
+    ap.add_argument("--cxx", default="g++", help="compiler for refmpm (default g++)")
+    ap.add_argument("--mpirun", default="mpirun --allow-run-as-root --oversubscribe --bind-to none",
+                    help="MPI launcher and its flags")
+    ap.add_argument("--timeout", type=float, default=3600, help="seconds per run (default 3600)")
+    ap.add_argument("--keep", action="store_true", help="keep each run's /tmp output directory")
+    args = ap.parse_args()
+    if args.repeats < 1 or args.grid < 4 or args.steps < 1:
+        ap.error("--repeats >= 1, --grid >= 4, --steps >= 1")
+
+    ref_model, scene_name = MODELS[args.model]
+    scene = os.path.abspath(args.scene or os.path.join(HERE, scene_name))
+    build = os.path.abspath(args.build)
+    firn = os.path.join(build, "firn")
+    if not os.access(firn, os.X_OK):
+        log("bench: error: no firn executable at %s (build it: cmake --build %s --target firn)" % (firn, build))
+        return 2
+
+    mach = machine_info()
+    log("Firn benchmark  %s" % datetime.datetime.now().isoformat(timespec="seconds"))
+    log("machine: host=%s nproc=%d cpu=%s load=%s" % (mach["host"], mach["nproc"], mach["cpu"], loadavg()))
+    if mach["nproc"] < 2:
+        log("note: fewer than 2 cores: firn-2 shares one core, its ratio means little")
+
+    try:
+        refmpm = build_refmpm(args.refmpm_src, build, args.cxx)
+    except RunFailed as e:
+        log("bench: error: %s" % e)
+        return 2
+
+    dx, dt, end = scene_parameters(scene, args.grid, args.steps)
+    overrides = ["domain.cell_size=%r" % dx, "time.dt=%r" % dt, "time.end=%r" % end, "output.interval=0"]
+    # Library footprint: same scene and steps on a tiny grid of 8^3 cells (512 particles).
+    base_dx, _, _ = scene_parameters(scene, 8, args.steps)
+    base_overrides = ["domain.cell_size=%r" % base_dx, "time.dt=%r" % dt, "time.end=%r" % end,
+                      "output.interval=0"]
+    log("scene: %s  grid=%d^3 dx=%r dt=%r steps=%d repeats=%d" % (scene, args.grid, dx, dt, args.steps,
+                                                                  args.repeats))
+    log("firn: %s" % firn)
+    log("refmpm: %s %s %d %d" % (refmpm, ref_model, args.grid, args.steps))
+    log()
+
+    configs = [
+        ("refmpm", lambda: run_refmpm(refmpm, ref_model, args.grid, args.steps, args.timeout)),
+        ("firn-1", lambda: run_firn(args, firn, scene, 1, overrides, args.timeout)),
+        ("firn-2", lambda: run_firn(args, firn, scene, 2, overrides, args.timeout)),
+        ("baseline", lambda: run_firn(args, firn, scene, 1, base_overrides, args.timeout)),
+    ]
+    results = {name: [] for name, _ in configs}
+    failures = {}
+    for rep in range(args.repeats):
+        log("repeat %d/%d, load average %s" % (rep + 1, args.repeats, loadavg()))
+        # Rotate the order each repeat so no configuration always runs right after another.
+        order = configs[rep % len(configs):] + configs[:rep % len(configs)]
+        for name, fn in order:
+            if name in failures:
+                continue
+            try:
+                r = fn()
+            except RunFailed as e:
+                failures[name] = str(e)
+                log("[%d/%d] %-8s FAILED: %s" % (rep + 1, args.repeats, name, e))
+                continue
+            results[name].append(r)
+            extra = ""
+            if "steps" in r:
+                extra = " steps=%d stepping=%.3fs" % (r["steps"], r["seconds"])
+            log("[%d/%d] %-8s %.4e particle-steps/s  particles=%d  peak RSS %d kB/rank%s  wall %.1fs  cpu %.0f%%"
+                % (rep + 1, args.repeats, name, r["ps"], r["particles"], r["rss_kB"], extra, r["wall"],
+                   100 * r["cpu_share"]))
+
+    ref, f1, f2, base = (results[k] for k in ("refmpm", "firn-1", "firn-2", "baseline"))
+    log()
+    log("load after: %s" % loadavg())
+    # Sanity: the same problem.
+    for name, rows in (("firn-1", f1), ("firn-2", f2)):
+        for r in rows:
+            if r["steps"] != args.steps:
+                log("WARNING: %s ran %d steps, not %d (check time.end)" % (name, r["steps"], args.steps))
+                break
+    if ref and f1 and ref[0]["particles"] != f1[0]["particles"]:
+        log("WARNING: particle counts differ: refmpm %d, firn %d" % (ref[0]["particles"], f1[0]["particles"]))
+
+    nan = float("nan")
+    ref_ps, f1_ps, f2_ps = med(ref, "ps"), med(f1, "ps"), med(f2, "ps")
+    r1 = f1_ps / ref_ps if ref and f1 else nan
+    r2 = f2_ps / f1_ps if f1 and f2 else nan
+    particles = f1[0]["particles"] if f1 else (ref[0]["particles"] if ref else 0)
+    f1_rss = med(f1, "rss_kB")
+    base_rss = med(base, "rss_kB")
+    bpp_total = f1_rss * 1024 / particles if f1 else nan
+    bpp_above = (f1_rss - base_rss) * 1024 / particles if f1 and base else nan
+    ref_bpp = med(ref, "rss_kB") * 1024 / ref[0]["particles"] if ref else nan
+
+    log()
+    log("Results (median of %d; min..max in brackets), model=%s grid=%d^3 particles=%d steps=%d"
+        % (args.repeats, args.model, args.grid, particles, args.steps))
+    log("%-34s %14s  %s" % ("quantity", "median", "range / target"))
+    for label, rows in (("refmpm particle-steps/s", ref), ("firn-1 particle-steps/s", f1),
+                        ("firn-2 particle-steps/s", f2)):
+        lo, hi = spread(rows, "ps")
+        log("%-34s %14.4e  [%.4e .. %.4e]" % (label, med(rows, "ps"), lo, hi))
+    for label, rows in (("firn-1 stepping seconds", f1), ("firn-2 stepping seconds", f2)):
+        lo, hi = spread(rows, "seconds")
+        log("%-34s %14.3f  [%.3f .. %.3f]" % (label, med(rows, "seconds"), lo, hi))
+    log("%-34s %14.3f  target >= 1.5, aim 2.0: %s%s" % ("ratio firn-1 / refmpm", r1, verdict("firn1_over_refmpm", r1),
+                                                      " (aim reached)" if r1 >= 2.0 else ""))
+    log("%-34s %14.3f  target >= 1.7: %s" % ("ratio firn-2 / firn-1", r2, verdict("firn2_over_firn1", r2)))
+    log("%-34s %14.0f" % ("peak RSS firn-1 (kB)", f1_rss))
+    log("%-34s %14.0f  (max over ranks; sum of ranks %.0f kB)" % ("peak RSS firn-2 per rank (kB)", med(f2, "rss_kB"),
+                                                                  med(f2, "rss_sum_kB")))
+    log("%-34s %14.0f  (firn-1, 8^3 cells, %d particles)" % ("baseline RSS (kB)", base_rss,
+                                                             base[0]["particles"] if base else 0))
+    log("%-34s %14.0f  (refmpm, for comparison: %.0f bytes/particle)" % ("peak RSS refmpm (kB)", med(ref, "rss_kB"),
+                                                                         ref_bpp))
+    log("%-34s %14.1f  target <= 300: %s" % ("bytes/particle A (total)", bpp_total,
+                                             verdict("bytes_per_particle", bpp_total)))
+    log("%-34s %14.1f  target <= 300: %s" % ("bytes/particle B (above baseline)", bpp_above,
+                                             verdict("bytes_per_particle", bpp_above)))
+    log("  A = peak RSS of firn on 1 rank / particles (everything: libraries, grid, particles)")
+    log("  B = (peak RSS - baseline RSS) / particles, baseline = firn on 1 rank on an 8^3-cell grid with")
+    log("      %d particles (the MPI+PETSc+HDF5 footprint); B still includes the %d^3 grid" %
+        (base[0]["particles"] if base else 0, args.grid))
+    shares = [r["cpu_share"] for rows in (ref, f1, f2) for r in rows]
+    if shares:
+        log("  cpu share (CPU s / wall s per process, 1.0 = a core to itself): min %.2f, median %.2f%s"
+            % (min(shares), statistics.median(shares),
+               "  -- the machine was busy: throughputs are low and noisy" if min(shares) < 0.9 else ""))
+    for name, msg in failures.items():
+        log("FAILED %s: %s" % (name, msg))
+
+    met = sum(verdict(k, v) == "MET" for k, v in (("firn1_over_refmpm", r1), ("firn2_over_firn1", r2),
+                                                  ("bytes_per_particle", bpp_above)))
+    fields = [
+        ("model", args.model), ("grid", args.grid), ("steps", args.steps), ("particles", particles),
+        ("repeats", args.repeats), ("nproc", mach["nproc"]),
+        ("refmpm_ps", "%.4e" % ref_ps), ("firn1_ps", "%.4e" % f1_ps), ("firn2_ps", "%.4e" % f2_ps),
+        ("firn1_over_refmpm", "%.3f" % r1), ("firn2_over_firn1", "%.3f" % r2),
+        ("bytes_per_particle_total", "%.1f" % bpp_total), ("bytes_per_particle_above_baseline", "%.1f" % bpp_above),
+        ("targets_met", "%d/3" % met), ("failed", ",".join(failures) or "none"),
+    ]
+    log("bench: " + " ".join("%s=%s" % kv for kv in fields))
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

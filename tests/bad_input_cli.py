@@ -1,0 +1,143 @@
+#!/usr/bin/python3
+"""Bad input at the command line: `firn` must refuse it before writing anything.
+
+Usage: bad_input_cli.py FIRN_EXECUTABLE BAD_INPUTS_DIR
+
+For every case below, runs `firn SCENE [--set KEY=VALUE ...] --output <fresh tmp dir>/out` with
+the fresh tmp dir as the working directory, and checks that
+  - the exit status is not 0,
+  - stderr contains every expected substring (the key path, and the line:column where the
+    mistake is in a file), so the message names the problem,
+  - nothing was written: <tmp>/out does not exist and the tmp dir is still empty.
+Prints one PASS/FAIL line per case and exits non-zero if any case failed.
+
+The files are tests/bad_inputs/good.toml (a valid scene) with one mistake each; the same
+messages are unit-tested in tests/scene_test.cpp.
+"""
+import os
+import subprocess
+import sys
+import tempfile
+
+# file (in BAD_INPUTS_DIR) -> substrings stderr must contain
+FILE_CASES = {
+    "syntax_error.toml": ["syntax_error.toml:7:13:", "TOML syntax error"],
+    "unknown_key.toml": ["unknown_key.toml:8:1:", "domain.foo: unknown key", "allowed: dim, lower, upper"],
+    "unknown_table.toml": ["unknown_table.toml:15:", "solver: unknown key"],
+    "wrong_type.toml": ["wrong_type.toml:4:7:", "domain.dim", '"two" is a string, expected an integer'],
+    "integer_for_string.toml": ["integer_for_string.toml:24:9:", "materials.water.model",
+                                "3 is an integer, expected a string"],
+    "negative_density.toml": ["negative_density.toml:20:11:", "materials.jelly.density", "out of range"],
+    "negative_modulus.toml": ["negative_modulus.toml:20:18:", "materials.jelly.youngs_modulus", "out of range"],
+    "poisson_ratio.toml": ["poisson_ratio.toml:21:17:", "materials.jelly.poisson_ratio: 0.5 is out of range",
+                           "-1 < poisson_ratio < 0.5"],
+    "zero_cell_size.toml": ["zero_cell_size.toml:7:13:", "domain.cell_size: 0 is out of range"],
+    "negative_cell_size.toml": ["negative_cell_size.toml:7:13:", "domain.cell_size: -0.05 is out of range"],
+    "domain_upper_le_lower.toml": ["domain_upper_le_lower.toml:6:9:", "domain.upper", "not greater than lower",
+                                   "axis y"],
+    "box_upper_le_lower.toml": ["box_upper_le_lower.toml:31:9:", "bodies.0.upper", "not greater than lower",
+                                "axis x"],
+    "body_outside.toml": ["body_outside.toml:36:10:", "bodies.1.center", "body 1 (sphere)",
+                          "outside the domain on axis y"],
+    "body_no_particles.toml": ["body_no_particles.toml:33:1:", "body 1 has no particles",
+                               "smaller than the lattice spacing"],
+    "undefined_material.toml": ["undefined_material.toml:28:12:", "bodies.0.material",
+                                '"stone" is not a defined material (allowed: jelly, water)'],
+    "ppc_not_power.toml": ["ppc_not_power.toml:32:22:", "bodies.0.particles_per_cell", "5 is not k^2"],
+    "non_integer_cells.toml": ["non_integer_cells.toml:7:13:", "domain.cell_size", "33.33", "not a whole number"],
+    "too_few_cells.toml": ["too_few_cells.toml:7:13:", "domain.cell_size", "at least 2 cells"],
+    "cylinder_2d.toml": ["cylinder_2d.toml:35:9:", "bodies.1.shape", "only available in 3-D"],
+    "wrong_array_length.toml": ["wrong_array_length.toml:5:9:", "domain.lower", "has 3 elements, expected 2"],
+    "foreign_model_key.toml": ["foreign_model_key.toml:22:1:", "materials.jelly.bulk_modulus",
+                               'unknown key for model "neo_hookean"', "youngs_modulus"],
+    "foreign_shape_key.toml": ["foreign_shape_key.toml:32:1:", "bodies.0.radius", 'unknown key for shape "box"'],
+    "missing_required.toml": ["missing_required.toml:12:1:", "time.end: missing required key"],
+    "bad_boundary.toml": ["bad_boundary.toml:10:12:", "domain.faces.y_lower.boundary", '"glue"',
+                          "allowed: sticky, slip, separate"],
+    "z_face_2d.toml": ["z_face_2d.toml:9:", "domain.faces.z_lower", "unknown key in 2-D"],
+    "dt_larger_than_end.toml": ["dt_larger_than_end.toml:14:6:", "time.dt", "larger than time.end"],
+    "empty.toml": ["empty.toml: domain: missing required key"],
+}
+
+# name -> (--set arguments applied to good.toml, substrings stderr must contain)
+SET_CASES = {
+    "set_index_out_of_range": (["bodies.5.upper=[0.2,0.4]"],
+                               ["good.toml: --set bodies.5.upper", "index 5 is out of range"]),
+    "set_no_equals": (["time.end"], ["good.toml: --set time.end", "expected KEY=VALUE"]),
+    "set_empty_key": (["=1.0"], ["good.toml: --set =1.0", "empty KEY"]),
+    "set_unparsable_value": (["time.end=[1,"], ["good.toml: --set time.end", "cannot parse"]),
+    "set_out_of_range": (["materials.jelly.poisson_ratio=0.6"],
+                         ["good.toml: --set materials.jelly.poisson_ratio", "0.6 is out of range"]),
+    "set_unknown_key": (["domain.foo=1"], ["good.toml: --set domain.foo", "unknown key"]),
+    "set_body_outside": (["domain.upper=[1.0, 0.3]"],
+                         ["good.toml: --set domain.upper", "bodies.1.center", "outside the domain"]),
+}
+
+TIMEOUT_SECONDS = 120
+
+
+def run_case(name, firn, args, expected, output=None):
+    """Runs firn in a fresh empty directory; returns a list of problems (empty = pass)."""
+    with tempfile.TemporaryDirectory(prefix="firn_bad_input_") as tmp:
+        out = output if output is not None else os.path.join(tmp, "out")
+        cmd = [firn] + args + ["--output", out]
+        try:
+            proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True, timeout=TIMEOUT_SECONDS)
+        except subprocess.TimeoutExpired:
+            return ["timed out after %d s: %s" % (TIMEOUT_SECONDS, " ".join(cmd))]
+        problems = []
+        if proc.returncode == 0:
+            problems.append("exit status 0, expected a failure")
+        for part in expected:
+            if part not in proc.stderr:
+                problems.append("stderr lacks %r" % part)
+        if os.path.exists(out):
+            problems.append("output directory %s was created" % out)
+        left = os.listdir(tmp)
+        if left:
+            problems.append("files written to the working directory: %s" % ", ".join(sorted(left)))
+        if problems:
+            problems.append("command: %s\n    stderr: %s" % (" ".join(cmd), proc.stderr.strip()[:2000]))
+        return problems
+
+
+def main():
+    if len(sys.argv) != 3:
+        sys.exit(__doc__)
+    firn = os.path.abspath(sys.argv[1])
+    inputs = os.path.abspath(sys.argv[2])
+    good = os.path.join(inputs, "good.toml")
+
+    cases = []  # (name, args, expected, output override)
+    for file, expected in FILE_CASES.items():
+        cases.append((file, [os.path.join(inputs, file)], expected, None))
+    for name, (sets, expected) in SET_CASES.items():
+        args = [good]
+        for s in sets:
+            args += ["--set", s]
+        cases.append((name, args, expected, None))
+    missing = os.path.join(inputs, "no_such_scene.toml")
+    cases.append(("missing_scene_file", [missing], [missing, "cannot read scene file"], None))
+    # A valid scene, but the output directory cannot be created (/proc refuses new entries).
+    cases.append(("unwritable_output", [good], ["/proc/firn_cannot_write"], "/proc/firn_cannot_write/out"))
+
+    # Every bad file must be covered by the table (a new file without expectations is a bug).
+    listed = set(FILE_CASES) | {"good.toml"}
+    unlisted = sorted(f for f in os.listdir(inputs) if f.endswith(".toml") and f not in listed)
+
+    failures = 0
+    for name, args, expected, output in cases:
+        problems = run_case(name, firn, args, expected, output)
+        print("%s %s" % ("FAIL" if problems else "PASS", name))
+        for p in problems:
+            print("    " + p)
+        failures += bool(problems)
+    for f in unlisted:
+        print("FAIL %s: in %s but not in FILE_CASES" % (f, inputs))
+        failures += 1
+    print("%d of %d cases passed" % (len(cases) + len(unlisted) - failures, len(cases) + len(unlisted)))
+    sys.exit(1 if failures else 0)
+
+
+if __name__ == "__main__":
+    main()

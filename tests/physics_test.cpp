@@ -1,0 +1,260 @@
+// Physics checks against exact or published results (2-D, small, run on 1 and 2 ranks).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+
+#include "test_support.hpp"
+
+using namespace firn;
+
+namespace {
+
+int world_rank() {
+  int r = 0;
+  MPI_Comm_rank(PETSC_COMM_WORLD, &r);
+  return r;
+}
+
+double allsum(double x) {
+  double s = 0;
+  MPI_Allreduce(&x, &s, 1, MPI_DOUBLE, MPI_SUM, PETSC_COMM_WORLD);
+  return s;
+}
+
+}  // namespace
+
+// Free fall: while nothing touches a wall, the momentum change is exactly the gravity impulse
+// M g t (P2G/G2P conserve momentum; the stress forces sum to zero).
+TEST(Physics, FreeFallMomentumEqualsGravityImpulse) {
+  const Scene scene = test::scene_from(R"(
+[domain]
+dim = 2
+lower = [0.0, 0.0]
+upper = [1.0, 1.0]
+cell_size = 0.02
+boundary = "sticky"
+[time]
+end = 1.0
+dt = 5e-4
+[physics]
+gravity = [0.0, -9.81]
+[materials.jelly]
+model = "neo_hookean"
+youngs_modulus = 1e4
+[[bodies]]
+material = "jelly"
+shape = "sphere"
+center = [0.4, 0.75]
+radius = 0.1
+velocity = [0.5, 1.0]
+[output]
+directory = "unused"
+)");
+  Simulation<2> sim(PETSC_COMM_WORLD, scene);
+  const Totals t0 = sim.totals();
+  const int steps = 400;  // 0.2 s: the disk moves ~0.1 m up and across, far from every wall
+  for (int s = 0; s < steps; ++s) sim.step(5e-4);
+  const Totals t1 = sim.totals();
+  const double impulse = t0.mass * -9.81 * sim.time();
+  EXPECT_NEAR(t1.momentum[0], t0.momentum[0], 1e-12 * t0.mass);
+  EXPECT_NEAR(t1.momentum[1] - t0.momentum[1], impulse, 1e-10 * std::abs(impulse));
+  // Check the premise: the disk stayed clear of the walls (3 cells, the stencil and then some).
+  double lo = 1, hi = 0;
+  for (std::size_t p = 0; p < sim.particles().size(); ++p) {
+    lo = std::min({lo, sim.particles().x[2 * p], sim.particles().x[2 * p + 1]});
+    hi = std::max({hi, sim.particles().x[2 * p], sim.particles().x[2 * p + 1]});
+  }
+  MPI_Allreduce(MPI_IN_PLACE, &lo, 1, MPI_DOUBLE, MPI_MIN, PETSC_COMM_WORLD);
+  MPI_Allreduce(MPI_IN_PLACE, &hi, 1, MPI_DOUBLE, MPI_MAX, PETSC_COMM_WORLD);
+  EXPECT_GT(lo, 0.06);
+  EXPECT_LT(hi, 0.94);
+}
+
+// Sulsky, Chen & Schreyer (1994), two elastic disks colliding head-on: the total momentum stays
+// zero, the disks bounce apart (each one's velocity reverses), and the total energy is nearly
+// conserved: MLS-MPM dissipates some of it during contact (grid-mediated, no-slip contact).
+TEST(Physics, CollidingDisksBounceApart) {
+  const Scene scene = test::scene_from(R"(
+[domain]
+dim = 2
+lower = [0.0, 0.0]
+upper = [1.0, 1.0]
+cell_size = 0.025
+boundary = "slip"
+[time]
+end = 3.0
+cfl = 0.3
+dt_max = 1e-2
+[materials.disk]
+model = "neo_hookean"
+density = 1000.0
+youngs_modulus = 1000.0
+poisson_ratio = 0.3
+[[bodies]]
+material = "disk"
+shape = "sphere"
+center = [0.25, 0.25]
+radius = 0.2
+velocity = [0.1, 0.1]
+[[bodies]]
+material = "disk"
+shape = "sphere"
+center = [0.75, 0.75]
+radius = 0.2
+velocity = [-0.1, -0.1]
+[output]
+directory = "unused"
+)");
+  Simulation<2> sim(PETSC_COMM_WORLD, scene);
+  const auto& P = sim.particles();
+  const Totals t0 = sim.totals();
+  const double e0 = t0.kinetic + t0.elastic;
+  double max_momentum = 0;
+  while (sim.time() < 3.0) {
+    sim.step(std::min(sim.stable_dt(), 3.0 - sim.time()));
+    const Totals t = sim.totals();
+    max_momentum = std::max({max_momentum, std::abs(t.momentum[0]), std::abs(t.momentum[1])});
+  }
+  const Totals t1 = sim.totals();
+  // Body 0's mean velocity: its particles are the ones left of the diagonal x + y = 1.
+  double m0 = 0, mv0[2] = {0, 0};
+  for (std::size_t p = 0; p < P.size(); ++p)
+    if (P.x[2 * p] + P.x[2 * p + 1] < 1.0) {
+      m0 += P.mass[p];
+      mv0[0] += P.mass[p] * P.v[2 * p];
+      mv0[1] += P.mass[p] * P.v[2 * p + 1];
+    }
+  m0 = allsum(m0);
+  const double v0x = allsum(mv0[0]) / m0, v0y = allsum(mv0[1]) / m0;
+  const double e1 = t1.kinetic + t1.elastic;
+  if (world_rank() == 0)
+    std::printf("disks: |momentum| max %.3e (p0 scale %.3e), lower disk v after = (%.4f, %.4f), energy %.5f -> %.5f "
+                "(loss %.1f%%)\n",
+                max_momentum, t0.mass * 0.1, v0x, v0y, e0, e1, 100 * (1 - e1 / e0));
+  EXPECT_LT(max_momentum, 1e-9 * t0.mass * 0.1);  // zero up to round-off
+  EXPECT_LT(v0x, -0.05);  // bounced back (was +0.1)
+  EXPECT_LT(v0y, -0.05);
+  // Energy: the collision must not create energy, and the loss stays below 20 % at this
+  // resolution (8 cells per radius); measured ~? (see README's validation table).
+  EXPECT_LT(e1, e0 * 1.001);
+  EXPECT_GT(e1, 0.8 * e0);
+}
+
+// A water column released in a tank settles to hydrostatic pressure p = rho g (h - y).
+// Released without pressure, the column rings in its first acoustic mode (period 4 H / c, and
+// MLS-MPM barely dissipates it), so the scene uses physics.damping to settle within a second.
+TEST(Physics, FluidColumnSettlesToHydrostaticPressure) {
+  const double rho = 1000, g = 9.81, H = 0.4;
+  const Scene scene = test::scene_from(R"(
+[domain]
+dim = 2
+lower = [0.0, 0.0]
+upper = [0.2, 0.5]
+cell_size = 0.01
+boundary = "slip"
+[time]
+end = 1.0
+cfl = 0.4
+dt_max = 1e-3
+[physics]
+gravity = [0.0, -9.81]
+damping = 40.0
+[materials.water]
+model = "fluid"
+density = 1000.0
+bulk_modulus = 2e5
+[[bodies]]
+material = "water"
+shape = "box"
+lower = [0.0, 0.0]
+upper = [0.2, 0.4]
+particles_per_cell = 4
+[output]
+directory = "unused"
+)");
+  Simulation<2> sim(PETSC_COMM_WORLD, scene);
+  while (sim.time() < 1.0) sim.step(std::min(sim.stable_dt(), 1.0 - sim.time()));
+  const auto& P = sim.particles();
+  // The free surface: the highest particle plus half a particle spacing.
+  double top = 0;
+  for (std::size_t p = 0; p < P.size(); ++p) top = std::max(top, P.x[2 * p + 1]);
+  MPI_Allreduce(MPI_IN_PLACE, &top, 1, MPI_DOUBLE, MPI_MAX, PETSC_COMM_WORLD);
+  top += 0.25 * 0.01;
+  // Compare each particle's pressure away from the surface and the floor (two cells) with
+  // rho g depth, in units of the bottom pressure rho g H.
+  const Fluid<2>& water = std::get<Fluid<2>>(sim.materials()[0]);
+  double err2 = 0, n = 0, worst = 0;
+  for (std::size_t p = 0; p < P.size(); ++p) {
+    const double y = P.x[2 * p + 1];
+    if (y < 0.02 || y > top - 0.02) continue;
+    const double J = sim.particles().deformation(p).determinant();
+    const double e = (water.pressure(J) - rho * g * (top - y)) / (rho * g * H);
+    err2 += e * e;
+    n += 1;
+    worst = std::max(worst, std::abs(e));
+  }
+  const double rms = std::sqrt(allsum(err2) / allsum(n));
+  MPI_Allreduce(MPI_IN_PLACE, &worst, 1, MPI_DOUBLE, MPI_MAX, PETSC_COMM_WORLD);
+  const Totals t = sim.totals();
+  if (world_rank() == 0)
+    std::printf("hydrostatic: surface %.4f m, rms error %.4f, worst %.4f of rho g H, kinetic %.3e J\n", top, rms,
+                worst, t.kinetic);
+  // Tolerance: the surface is known to about a quarter cell (0.0025 m = 0.6 % of H), the EOS
+  // compresses the column by ~1 % (rho g H / 2K), and MPM's particle pressures scatter by a few
+  // per cent (quadrature noise): 3 % rms and 8 % worst of rho g H.
+  EXPECT_LT(rms, 0.03);
+  EXPECT_LT(worst, 0.08);
+  EXPECT_LT(t.kinetic, 1e-3 * t.mass * g * H);  // at rest
+}
+
+// Axial vibration of an elastic bar fixed at one end (nu = 0, so it is a 1-D bar): the first
+// mode has period T = 4 L / c with c = sqrt(E / rho).
+TEST(Physics, VibratingBarPeriod) {
+  const double L = 1.0, E = 1e5, rho = 1000, c = std::sqrt(E / rho), T = 4 * L / c;
+  const Scene scene = test::scene_from(R"(
+[domain]
+dim = 2
+lower = [0.0, 0.0]
+upper = [1.4, 0.1]
+cell_size = 0.02
+boundary = "slip"
+[domain.faces.x_lower]
+boundary = "sticky"
+[time]
+end = 10.0
+dt = 4e-4
+[materials.bar]
+model = "neo_hookean"
+density = 1000.0
+youngs_modulus = 1e5
+poisson_ratio = 0.0
+[[bodies]]
+material = "bar"
+shape = "box"
+lower = [0.0, 0.0]
+upper = [1.0, 0.1]
+particles_per_cell = 4
+[output]
+directory = "unused"
+)");
+  Simulation<2> sim(PETSC_COMM_WORLD, scene);
+  auto& P = sim.particles();
+  const double v0 = 0.01 * c;  // small amplitude: strain ~ 1e-3, linear regime
+  for (std::size_t p = 0; p < P.size(); ++p) P.v[2 * p] = v0 * std::sin(M_PI * P.x[2 * p] / (2 * L));
+  // The bar's momentum goes as cos(2 pi t / T): find its zero crossings.
+  std::vector<double> crossings;
+  double prev = sim.totals().momentum[0], t_prev = 0;
+  while (sim.time() < 2.6 * T) {
+    sim.step(4e-4);
+    const double mom = sim.totals().momentum[0];
+    if ((prev > 0) != (mom > 0)) crossings.push_back(t_prev + (sim.time() - t_prev) * prev / (prev - mom));
+    prev = mom;
+    t_prev = sim.time();
+  }
+  ASSERT_GE(crossings.size(), 4u);
+  // Crossings at T/4, 3T/4, 5T/4, ...: the period is twice their mean spacing.
+  const double period = 2 * (crossings.back() - crossings.front()) / (crossings.size() - 1);
+  if (world_rank() == 0) std::printf("bar: period %.5f s, exact 4L/c = %.5f s (%.2f %%)\n", period, T, 100 * (period / T - 1));
+  EXPECT_NEAR(period, T, 0.02 * T);
+}
