@@ -86,6 +86,31 @@ def machine_info():
     return {"nproc": nproc, "cpu": cpu, "host": os.uname().nodename}
 
 
+def cpu_busy(interval=1.0):
+    """Fraction of all CPUs busy over `interval` seconds, from /proc/stat."""
+    def sample():
+        with open("/proc/stat") as f:
+            v = [int(x) for x in f.readline().split()[1:]]
+        idle = v[3] + (v[4] if len(v) > 4 else 0)
+        return sum(v), idle
+    t0, i0 = sample()
+    time.sleep(interval)
+    t1, i1 = sample()
+    return 1.0 - (i1 - i0) / max(1, t1 - t0)
+
+
+def wait_idle(limit_s, threshold=0.2):
+    """Wait up to limit_s seconds for the machine to be nearly idle (shared machines)."""
+    if limit_s <= 0:
+        return None
+    t0 = time.monotonic()
+    busy = cpu_busy()
+    while busy > threshold and time.monotonic() - t0 < limit_s:
+        time.sleep(4)
+        busy = cpu_busy()
+    return busy
+
+
 def loadavg():
     try:
         with open("/proc/loadavg") as f:
@@ -257,6 +282,8 @@ def main():
                     help="MPI launcher and its flags")
     ap.add_argument("--timeout", type=float, default=3600, help="seconds per run (default 3600)")
     ap.add_argument("--keep", action="store_true", help="keep each run's /tmp output directory")
+    ap.add_argument("--wait-idle", type=float, default=0, metavar="SECONDS",
+                    help="before each run wait up to SECONDS for the CPUs to be < 20%% busy (default 0: don't)")
     args = ap.parse_args()
     if args.repeats < 1 or args.grid < 4 or args.steps < 1:
         ap.error("--repeats >= 1, --grid >= 4, --steps >= 1")
@@ -308,6 +335,9 @@ def main():
         for name, fn in order:
             if name in failures:
                 continue
+            busy = wait_idle(args.wait_idle)
+            if busy is not None and busy > 0.2:
+                log("  (machine still %.0f%% busy after waiting %g s)" % (100 * busy, args.wait_idle))
             try:
                 r = fn()
             except RunFailed as e:

@@ -181,30 +181,44 @@ directory = "unused"
   for (std::size_t p = 0; p < P.size(); ++p) top = std::max(top, P.x[2 * p + 1]);
   MPI_Allreduce(MPI_IN_PLACE, &top, 1, MPI_DOUBLE, MPI_MAX, PETSC_COMM_WORLD);
   top += 0.25 * 0.01;
-  // Compare each particle's pressure away from the surface and the floor (two cells) with
-  // rho g depth, in units of the bottom pressure rho g H.
+  // Compare each particle's pressure away from the surface and the walls (three cells: particles
+  // next to a wall carry a +-10 % checkerboard in J, a known MPM null mode) with rho g depth, in
+  // units of the bottom pressure rho g H.
   const Fluid<2>& water = std::get<Fluid<2>>(sim.materials()[0]);
   double err2 = 0, n = 0, worst = 0;
+  constexpr int layers = 8;  // 5 cm layers: the depth profile, free of particle-level noise
+  double layer_err[layers] = {0}, layer_n[layers] = {0};
   for (std::size_t p = 0; p < P.size(); ++p) {
-    const double y = P.x[2 * p + 1];
-    if (y < 0.02 || y > top - 0.02) continue;
+    const double x = P.x[2 * p], y = P.x[2 * p + 1];
+    if (y < 0.03 || y > top - 0.03 || x < 0.03 || x > 0.17) continue;
     const double J = sim.particles().deformation(p).determinant();
     const double e = (water.pressure(J) - rho * g * (top - y)) / (rho * g * H);
     err2 += e * e;
     n += 1;
     worst = std::max(worst, std::abs(e));
+    const int l = std::min(layers - 1, int(y / 0.05));
+    layer_err[l] += e;
+    layer_n[l] += 1;
   }
   const double rms = std::sqrt(allsum(err2) / allsum(n));
   MPI_Allreduce(MPI_IN_PLACE, &worst, 1, MPI_DOUBLE, MPI_MAX, PETSC_COMM_WORLD);
+  MPI_Allreduce(MPI_IN_PLACE, layer_err, layers, MPI_DOUBLE, MPI_SUM, PETSC_COMM_WORLD);
+  MPI_Allreduce(MPI_IN_PLACE, layer_n, layers, MPI_DOUBLE, MPI_SUM, PETSC_COMM_WORLD);
+  double worst_layer = 0;
+  for (int l = 0; l < layers; ++l)
+    if (layer_n[l] > 0) worst_layer = std::max(worst_layer, std::abs(layer_err[l] / layer_n[l]));
   const Totals t = sim.totals();
   if (world_rank() == 0)
-    std::printf("hydrostatic: surface %.4f m, rms error %.4f, worst %.4f of rho g H, kinetic %.3e J\n", top, rms,
-                worst, t.kinetic);
+    std::printf("hydrostatic: surface %.4f m, rms error %.4f, worst particle %.4f, worst layer mean %.4f of rho g H, "
+                "kinetic %.3e J\n",
+                top, rms, worst, worst_layer, t.kinetic);
   // Tolerance: the surface is known to about a quarter cell (0.0025 m = 0.6 % of H), the EOS
-  // compresses the column by ~1 % (rho g H / 2K), and MPM's particle pressures scatter by a few
-  // per cent (quadrature noise): 3 % rms and 8 % worst of rho g H.
-  EXPECT_LT(rms, 0.03);
-  EXPECT_LT(worst, 0.08);
+  // compresses the column by ~1 % (rho g H / 2K) and J drifts from the particles' spacing by as
+  // much; single particles scatter by a few per cent (quadrature noise). Measured: layer means
+  // within 1.1 %, 1.7 % rms, 6.9 % worst particle; allowed 2 %, 2.5 % and 10 % of rho g H.
+  EXPECT_LT(worst_layer, 0.02);
+  EXPECT_LT(rms, 0.025);
+  EXPECT_LT(worst, 0.10);
   EXPECT_LT(t.kinetic, 1e-3 * t.mass * g * H);  // at rest
 }
 

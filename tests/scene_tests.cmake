@@ -5,3 +5,8 @@ target_link_libraries(scene_test PRIVATE firn_scene GTest::gtest GTest::gtest_ma
 target_compile_definitions(scene_test PRIVATE
   FIRN_BAD_INPUTS_DIR="${CMAKE_CURRENT_SOURCE_DIR}/bad_inputs")
 gtest_discover_tests(scene_test)
+
+# Every bad input through the real command line: non-zero exit, a message naming the problem,
+# nothing written.
+add_test(NAME bad_input_cli COMMAND ${FIRN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/bad_input_cli.py
+                                    $<TARGET_FILE:firn> ${CMAKE_CURRENT_SOURCE_DIR}/bad_inputs)
