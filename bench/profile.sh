@@ -97,6 +97,8 @@ if [ "$CALLGRIND" = 1 ]; then
     g++ -O3 -march=native -mno-avx512f -o "$TMP/refmpm-noavx512" "$REF_SRC"
     valgrind --tool=callgrind --callgrind-out-file="$TMP/callgrind.refmpm" \
       "$TMP/refmpm-noavx512" neohookean "$CG_GRID" "$CG_STEPS" >"$TMP/callgrind_ref.log" 2>&1 || true
+    STEP_IR=$(callgrind_annotate --inclusive=yes "$TMP/callgrind.firn" 2>/dev/null |
+      grep -E 'Simulation<[23]>::step\(double\)' | head -1 | awk '{gsub(",", "", $1); print $1}')
     "$PY" -c '
 import sys
 def total(path):
@@ -111,9 +113,12 @@ n, s = int(sys.argv[3]), int(sys.argv[4])
 particles = (n // 2) ** 3 * 8
 f, r = total(sys.argv[1]), total(sys.argv[2])
 print("\n-- instructions per particle-step, %d particles x %d steps (whole run, setup included)" % (particles, s))
-if f: print("  firn   %10.0f   (%d instructions)" % (f / (particles * s), f))
-if r: print("  refmpm %10.0f   (%d instructions)" % (r / (particles * s), r))
-' "$TMP/callgrind.firn" "$TMP/callgrind.refmpm" "$CG_GRID" "$CG_STEPS"
+if f: print("  firn          %8.0f   (%d instructions)" % (f / (particles * s), f))
+if len(sys.argv) > 5 and sys.argv[5]:
+    st = int(sys.argv[5])
+    print("  firn, step() %8.0f   (%d instructions in Simulation::step, inclusive)" % (st / (particles * s), st))
+if r: print("  refmpm        %8.0f   (%d instructions)" % (r / (particles * s), r))
+' "$TMP/callgrind.firn" "$TMP/callgrind.refmpm" "$CG_GRID" "$CG_STEPS" "${STEP_IR:-}"
   fi
 fi
 echo

@@ -404,11 +404,16 @@ def main():
     log("  B = (peak RSS - baseline RSS) / particles, baseline = firn on 1 rank on an 8^3-cell grid with")
     log("      %d particles (the MPI+PETSc+HDF5 footprint); B still includes the %d^3 grid" %
         (base[0]["particles"] if base else 0, args.grid))
-    shares = [r["cpu_share"] for rows in (ref, f1, f2) for r in rows]
-    if shares:
-        log("  cpu share (CPU s / wall s per process, 1.0 = a core to itself): min %.2f, median %.2f%s"
-            % (min(shares), statistics.median(shares),
-               "  -- the machine was busy: throughputs are low and noisy" if min(shares) < 0.9 else ""))
+    # CPU share = CPU s / wall s of a process (1.0: it had a core to itself). refmpm is pure
+    # compute (about 0.99 on an idle machine); Firn waits on MPI start-up and frame I/O (about 0.9).
+    starved = [(name, i + 1) for name, rows, floor in (("refmpm", ref, 0.9), ("firn-1", f1, 0.75), ("firn-2", f2, 0.75))
+               for i, r in enumerate(rows) if r["cpu_share"] < floor]
+    for name, rows in (("refmpm", ref), ("firn-1", f1), ("firn-2", f2)):
+        if rows:
+            log("  cpu share %-7s median %.2f (CPU s / wall s per process and rank)" % (name, med(rows, "cpu_share")))
+    if starved:
+        log("  the machine was busy during %d run(s) (%s): medians discount them, but the ranges are wide"
+            % (len(starved), ", ".join("%s #%d" % s for s in starved)))
     for name, msg in failures.items():
         log("FAILED %s: %s" % (name, msg))
 

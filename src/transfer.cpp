@@ -24,31 +24,25 @@ struct LocalLayout {
   }
 };
 
-/// Visit the stencil's nodes: f(node offset, weight, integer offset (a,b,c), weight gradient in
-/// grid units). The innermost loop runs along x, which is contiguous in memory.
-template <int dim, class F>
-inline void for_each_node(const Stencil<dim, Kernel>& s, const LocalLayout<dim>& L, F&& f) {
-  constexpr int n = Kernel::support;
-  const std::ptrdiff_t o = L.offset(s.base);
-  if constexpr (dim == 2) {
-    for (int b = 0; b < n; ++b)
+/// The stencil as a 3-D box (2-D: one layer, weight 1): per axis the weights, their
+/// derivatives and the offsets a - fx of the nodes from the particle, in cells.
+template <int dim>
+struct Box {
+  static constexpr int n = Kernel::support;
+  static constexpr int nz = dim == 3 ? n : 1;
+  double w[3][n], dw[3][n], d[3][n];
+  std::ptrdiff_t origin;  // offset of the stencil's first node in the local array
+
+  Box(const Stencil<dim, Kernel>& s, const LocalLayout<dim>& L) : origin(L.offset(s.base)) {
+    for (int ax = 0; ax < 3; ++ax)
       for (int a = 0; a < n; ++a) {
-        const double wt = s.w[0][a] * s.w[1][b];
-        const Vec<2> grad(s.dw[0][a] * s.w[1][b], s.w[0][a] * s.dw[1][b]);
-        f(o + a * L.stride[0] + b * L.stride[1], wt, Vec<2>(a, b), grad);
-      }
-  } else {
-    for (int c = 0; c < n; ++c)
-      for (int b = 0; b < n; ++b) {
-        const double wbc = s.w[1][b] * s.w[2][c];
-        for (int a = 0; a < n; ++a) {
-          const double wt = s.w[0][a] * wbc;
-          const Vec<3> grad(s.dw[0][a] * wbc, s.w[0][a] * s.dw[1][b] * s.w[2][c], s.w[0][a] * s.w[1][b] * s.dw[2][c]);
-          f(o + a * L.stride[0] + b * L.stride[1] + c * L.stride[2], wt, Vec<3>(a, b, c), grad);
-        }
+        const bool real = ax < dim;
+        w[ax][a] = real ? s.w[ax][a] : (a == 0 ? 1.0 : 0.0);
+        dw[ax][a] = real ? s.dw[ax][a] : 0.0;
+        d[ax][a] = real ? a - s.fx[ax] : 0.0;
       }
   }
-}
+};
 
 /// Call f(begin, end, model) once per run of consecutive particles with the same material.
 template <int dim, class F>
@@ -63,52 +57,131 @@ void for_each_material_run(const Particles<dim>& P, const std::vector<Material<d
   }
 }
 
+// MLS fast path (the default scheme): a node's slots (mass, momentum) are one Eigen vector of
+// 1 + dim doubles (one SIMD register in 3-D), and the per-row constant parts are hoisted: a few
+// SIMD operations per node. Same arithmetic as p2g_run / g2p_run with scheme = mls.
+template <int dim>
+using Slots = Eigen::Matrix<double, 1 + dim, 1>;
+
+template <int dim, class Model>
+void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const Model& model, double dt,
+             const Grid<dim>& grid, double* local) {
+  constexpr int nm = dim * dim, n = Kernel::support;
+  const LocalLayout<dim> L(grid);
+  const double dx = grid.dx(), inv_dx = grid.inv_dx();
+  const double Dinv = Kernel::inertia_inv * inv_dx * inv_dx;
+  for (std::size_t p = begin; p < end; ++p) {
+    const Stencil<dim, Kernel> s(&P.x[dim * p], grid.origin(), inv_dx);
+    const Box<dim> box(s, L);
+    const Eigen::Map<const Mat<dim>> C(&P.C[nm * p]), F(&P.F[nm * p]);
+    const double m = P.mass[p], vol = P.volume0[p];
+    const Mat<dim> A = (m * C - (dt * vol * Dinv) * model.kirchhoff(F, C, P.plastic[p])) * dx;
+    // Node (a,b,c) gets w (base + sum_j d_j col[j]) with base = (m, m v), col[j] = (0, A e_j).
+    Slots<dim> base, col[3];
+    base[0] = m;
+    base.template tail<dim>() = m * Eigen::Map<const Vec<dim>>(&P.v[dim * p]);
+    for (int j = 0; j < 3; ++j) {
+      col[j].setZero();
+      if (j < dim) col[j].template tail<dim>() = A.col(j);
+    }
+    for (int c = 0; c < Box<dim>::nz; ++c)
+      for (int b = 0; b < n; ++b) {
+        const double wbc = box.w[1][b] * box.w[2][c];
+        double* row = local + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
+        const Slots<dim> rb = base + box.d[1][b] * col[1] + box.d[2][c] * col[2];
+        for (int a = 0; a < n; ++a) {
+          Eigen::Map<Slots<dim>> node(row + a * (1 + dim));
+          node += (box.w[0][a] * wbc) * (rb + box.d[0][a] * col[0]);
+        }
+      }
+  }
+}
+
+/// Gather for MLS: v = sum w v_i and B = sum w v_i (a - fx)^T, with slot vectors.
+template <int dim>
+inline void gather_mls(const Box<dim>& box, const LocalLayout<dim>& L, const double* local, Vec<dim>& v,
+                       Mat<dim>& B) {
+  constexpr int n = Kernel::support;
+  Slots<dim> sum = Slots<dim>::Zero(), by = Slots<dim>::Zero(), bz = Slots<dim>::Zero(), bx = Slots<dim>::Zero();
+  for (int c = 0; c < Box<dim>::nz; ++c)
+    for (int b = 0; b < n; ++b) {
+      const double wbc = box.w[1][b] * box.w[2][c];
+      const double* row = local + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
+      // Row sums first: short dependency chains (an FMA chain over all 27 nodes would make
+      // the gather latency-bound).
+      Slots<dim> rs = Slots<dim>::Zero(), rx = Slots<dim>::Zero();
+      for (int a = 0; a < n; ++a) {
+        const Slots<dim> wv = (box.w[0][a] * wbc) * Eigen::Map<const Slots<dim>>(row + a * (1 + dim));
+        rs += wv;
+        rx += box.d[0][a] * wv;
+      }
+      sum += rs;
+      bx += rx;
+      by += box.d[1][b] * rs;
+      bz += box.d[2][c] * rs;
+    }
+  v = sum.template tail<dim>();
+  B.col(0) = bx.template tail<dim>();
+  B.col(1) = by.template tail<dim>();
+  if constexpr (dim == 3) B.col(2) = bz.template tail<dim>();
+}
+
 template <int dim, Transfer scheme, class Model>
 void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const Model& model, double dt,
              const Grid<dim>& grid, double* local) {
   constexpr int nm = dim * dim;
+  constexpr bool affine = scheme == Transfer::mls || scheme == Transfer::apic;
   const LocalLayout<dim> L(grid);
   const double dx = grid.dx(), inv_dx = grid.inv_dx();
   const double Dinv = Kernel::inertia_inv * inv_dx * inv_dx;  // MLS/APIC inverse inertia
   for (std::size_t p = begin; p < end; ++p) {
     const Stencil<dim, Kernel> s(&P.x[dim * p], grid.origin(), inv_dx);
+    const Box<dim> box(s, L);
     const Eigen::Map<const Vec<dim>> v(&P.v[dim * p]);
     const Eigen::Map<const Mat<dim>> C(&P.C[nm * p]), F(&P.F[nm * p]);
     const double m = P.mass[p], vol = P.volume0[p];
     const Mat<dim> tau = model.kirchhoff(F, C, P.plastic[p]);
-    const Vec<dim> mv = m * v;
-    const Vec<dim> fx = Eigen::Map<const Vec<dim>>(s.fx);
 
-    if constexpr (scheme == Transfer::mls) {
-      // Hu et al. 2018: the stress force folds into the affine momentum, mv_i += w (m v + A (x_i - x_p)).
-      const Mat<dim> A = (m * C - (dt * vol * Dinv) * tau) * dx;
-      const Vec<dim> q = mv - A * fx;  // so that the node term is w (q + A a) for offset a
-      for_each_node<dim>(s, L, [&](std::ptrdiff_t o, double wt, const Vec<dim>& a, const Vec<dim>&) {
-        double* node = local + o;
-        node[0] += wt * m;
-        const Vec<dim> add = wt * (q + A * a);
-        for (int d = 0; d < dim; ++d) node[1 + d] += add[d];
-      });
-    } else {
-      // Classic force f_i = -vol tau grad w_i, applied as a momentum increment dt f_i.
-      const Mat<dim> G = (-dt * vol * inv_dx) * tau;  // grad w is in grid units: divide by dx
-      const Mat<dim> A = (scheme == Transfer::apic) ? Mat<dim>(m * C * dx) : Mat<dim>::Zero();
-      const Vec<dim> q = mv - A * fx;
-      for_each_node<dim>(s, L, [&](std::ptrdiff_t o, double wt, const Vec<dim>& a, const Vec<dim>& grad) {
-        double* node = local + o;
-        node[0] += wt * m;
-        const Vec<dim> force = G * grad;
-        Vec<dim> mom = wt * q;
-        if constexpr (scheme == Transfer::apic) mom += wt * (A * a);
-        if constexpr (scheme == Transfer::flip) {
-          // Keep forces apart: FLIP needs the grid velocity before and after the update.
-          for (int d = 0; d < dim; ++d) node[1 + dim + d] += force[d];
-        } else {
-          mom += force;
-        }
-        for (int d = 0; d < dim; ++d) node[1 + d] += mom[d];
-      });
+    // Node momentum: w (m v + A (a - fx)) [+ G grad w]. MLS (Hu et al. 2018) folds the stress
+    // force into the affine term; the others apply f_i = -vol tau grad w_i as dt f_i.
+    Mat<dim> A = Mat<dim>::Zero();
+    if constexpr (scheme == Transfer::mls) A = (m * C - (dt * vol * Dinv) * tau) * dx;
+    if constexpr (scheme == Transfer::apic) A = m * C * dx;
+    const Mat<dim> G = (-dt * vol * inv_dx) * tau;  // grad w is in grid units: divide by dx
+    double q[dim], Ad[dim][3] = {}, Gd[dim][3] = {};
+    for (int i = 0; i < dim; ++i) {
+      q[i] = m * v[i];
+      for (int j = 0; j < dim; ++j) Ad[i][j] = A(i, j), Gd[i][j] = G(i, j);
     }
+    for (int c = 0; c < Box<dim>::nz; ++c)
+      for (int b = 0; b < Box<dim>::n; ++b) {
+        const double wbc = box.w[1][b] * box.w[2][c];
+        double* row = local + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
+        double qbc[dim];  // momentum terms constant along the row
+        for (int i = 0; i < dim; ++i) qbc[i] = q[i] + (affine ? Ad[i][1] * box.d[1][b] + Ad[i][2] * box.d[2][c] : 0.0);
+        for (int a = 0; a < Box<dim>::n; ++a) {
+          double* node = row + a * L.stride[0];
+          const double wt = box.w[0][a] * wbc;
+          node[0] += wt * m;
+          double grad[3] = {0, 0, 0};
+          if constexpr (!(scheme == Transfer::mls)) {
+            grad[0] = box.dw[0][a] * wbc;
+            grad[1] = box.w[0][a] * box.dw[1][b] * box.w[2][c];
+            grad[2] = box.w[0][a] * box.w[1][b] * box.dw[2][c];
+          }
+          for (int i = 0; i < dim; ++i) {
+            double mom = wt * (qbc[i] + (affine ? Ad[i][0] * box.d[0][a] : 0.0));
+            if constexpr (scheme != Transfer::mls) {
+              double force = 0;
+              for (int j = 0; j < dim; ++j) force += Gd[i][j] * grad[j];
+              // FLIP keeps forces apart: it needs the grid velocity before and after the update.
+              if constexpr (scheme == Transfer::flip) node[1 + dim + i] += force;
+              else mom += force;
+            }
+            node[1 + i] += mom;
+          }
+        }
+      }
   }
 }
 
@@ -125,50 +198,81 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
     Eigen::Map<Vec<dim>> x(&P.x[dim * p]), v(&P.v[dim * p]);
     Eigen::Map<Mat<dim>> C(&P.C[nm * p]), F(&P.F[nm * p]);
     const Stencil<dim, Kernel> s(x.data(), grid.origin(), inv_dx);
-    const Vec<dim> fx = Eigen::Map<const Vec<dim>>(s.fx);
 
-    Vec<dim> v_grid = Vec<dim>::Zero(), v_old = Vec<dim>::Zero();
+    // Gather from the stencil: v = sum w v_i, B = sum w v_i (a - fx)^T, grad v = sum v_i grad w^T
+    // (and for FLIP the old velocity). Plain arrays keep the accumulators in registers.
+    const Box<dim> box(s, L);
+    Vec<dim> v_grid, v_old = Vec<dim>::Zero();
     Mat<dim> B = Mat<dim>::Zero(), grad_v = Mat<dim>::Zero();
-    for_each_node<dim>(s, L, [&](std::ptrdiff_t o, double wt, const Vec<dim>& a, const Vec<dim>& grad) {
-      const Eigen::Map<const Vec<dim>> vi(local + o + 1);
-      v_grid += wt * vi;
-      if constexpr (scheme == Transfer::mls || scheme == Transfer::apic) B += (wt * vi) * (a - fx).transpose();
-      if constexpr (scheme != Transfer::mls) grad_v += vi * grad.transpose();
-      if constexpr (scheme == Transfer::flip) v_old += wt * Eigen::Map<const Vec<dim>>(local + o + 1 + dim);
-    });
-    if constexpr (scheme == Transfer::mls || scheme == Transfer::apic) C = (Dinv * dx) * B;
     if constexpr (scheme == Transfer::mls) {
-      grad_v = C;  // MLS uses the affine matrix as the velocity gradient (Hu et al. 2018)
+      gather_mls<dim>(box, L, local, v_grid, B);
+    } else {
+      // v = sum w v_i, B = sum w v_i (a - fx)^T, grad v = sum v_i grad w^T, FLIP: old velocity.
+      double vg[dim] = {}, vo[dim] = {}, Bs[dim][dim] = {}, Gs[dim][dim] = {};
+      for (int c = 0; c < Box<dim>::nz; ++c)
+        for (int b = 0; b < Box<dim>::n; ++b) {
+          const double wbc = box.w[1][b] * box.w[2][c];
+          const double* row = local + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
+          for (int a = 0; a < Box<dim>::n; ++a) {
+            const double* node = row + a * L.stride[0];
+            const double wt = box.w[0][a] * wbc;
+            const double off[3] = {box.d[0][a], box.d[1][b], box.d[2][c]};
+            const double grad[3] = {box.dw[0][a] * wbc, box.w[0][a] * box.dw[1][b] * box.w[2][c],
+                                    box.w[0][a] * box.w[1][b] * box.dw[2][c]};
+            for (int i = 0; i < dim; ++i) {
+              const double wv = wt * node[1 + i];
+              vg[i] += wv;
+              if constexpr (scheme == Transfer::flip) vo[i] += wt * node[1 + dim + i];
+              for (int j = 0; j < dim; ++j) {
+                if constexpr (scheme == Transfer::apic) Bs[i][j] += wv * off[j];
+                Gs[i][j] += node[1 + i] * grad[j];
+              }
+            }
+          }
+        }
+      for (int i = 0; i < dim; ++i) {
+        v_grid[i] = vg[i];
+        v_old[i] = vo[i];
+        for (int j = 0; j < dim; ++j) B(i, j) = Bs[i][j], grad_v(i, j) = Gs[i][j];
+      }
+    }
+    // Work on local copies and store each field once: the particle arrays may alias as far as
+    // the compiler knows, which would otherwise force a reload after every store.
+    Mat<dim> C_new;
+    if constexpr (scheme == Transfer::mls || scheme == Transfer::apic) C_new = (Dinv * dx) * B;
+    if constexpr (scheme == Transfer::mls) {
+      grad_v = C_new;  // MLS uses the affine matrix as the velocity gradient (Hu et al. 2018)
     } else {
       grad_v *= inv_dx;
-      if constexpr (scheme != Transfer::apic) C = grad_v;  // kept for viscosity, not transferred
+      if constexpr (scheme != Transfer::apic) C_new = grad_v;  // kept for viscosity, not transferred
     }
-    if constexpr (scheme == Transfer::flip)
-      v = flip_blend * (v + v_grid - v_old) + (1 - flip_blend) * v_grid;
-    else
-      v = v_grid;
-
-    Mat<dim> F_new = (Mat<dim>::Identity() + dt * grad_v) * F;
+    Vec<dim> v_new = v_grid;
+    if constexpr (scheme == Transfer::flip) v_new = flip_blend * (Vec<dim>(v) + v_grid - v_old) + (1 - flip_blend) * v_grid;
+    const Mat<dim> F_old = F;
+    Mat<dim> F_new = F_old + dt * (grad_v * F_old);
     model.project(F_new, P.plastic[p]);
-    F = F_new;
-    x += dt * v_grid;
+    const Vec<dim> x_new = (Vec<dim>(x) + dt * v_grid).cwiseMax(lower).cwiseMin(upper);
 
-    const double speed2 = v.squaredNorm();
+    const double speed2 = v_new.squaredNorm();
     if (report.bad_particle == G2PReport::none) {
-      if (!std::isfinite(speed2) || !F.allFinite()) {
+      // One finiteness test for all of v and F; the CFL test on the squared displacement.
+      if (!std::isfinite(speed2 + F_new.sum())) {
         report.bad_particle = p;
         report.problem = "velocity or deformation gradient is not finite";
-      } else if (std::sqrt(v_grid.squaredNorm()) * dt > dx) {
+      } else if (v_grid.squaredNorm() * dt * dt > dx * dx) {
         report.bad_particle = p;
         report.problem = "moved more than one cell in a step (CFL condition violated)";
-      } else if (!Model::allows_inversion && !(F.determinant() > 0)) {
+      } else if (!Model::allows_inversion && !(F_new.determinant() > 0)) {
         report.bad_particle = p;
         report.problem = "deformation gradient inverted (J <= 0)";
       }
     }
     max_speed2 = std::max(max_speed2, speed2);
-    // Walls are impenetrable: a particle never leaves the domain through them.
-    x = x.cwiseMax(lower).cwiseMin(upper);
+    // Walls are impenetrable (x_new is clamped into the domain): a particle never leaves it.
+    x = x_new;
+    v = v_new;
+    C = C_new;
+    F = F_new;
   }
   report.max_speed = std::sqrt(max_speed2);
 }
@@ -177,7 +281,10 @@ template <int dim, Transfer scheme>
 void p2g_scheme(const Particles<dim>& P, const std::vector<Material<dim>>& materials, double dt,
                 const Grid<dim>& grid, double* local) {
   for_each_material_run(P, materials, [&](std::size_t b, std::size_t e, const auto& model) {
-    p2g_run<dim, scheme>(P, b, e, model, dt, grid, local);
+    if constexpr (scheme == Transfer::mls)
+      p2g_mls<dim>(P, b, e, model, dt, grid, local);
+    else
+      p2g_run<dim, scheme>(P, b, e, model, dt, grid, local);
   });
 }
 
