@@ -59,25 +59,6 @@ double uniform01(std::uint64_t seed, std::uint64_t id, int axis) {
   return double(mix(seed ^ mix(id * 4 + axis)) >> 11) * 0x1.0p-53;
 }
 
-/// Axis-aligned bounds of a body.
-void body_bounds(const BodySpec& b, int dim, double* lo, double* hi) {
-  for (int d = 0; d < dim; ++d) {
-    switch (b.shape) {
-      case Shape::box: lo[d] = b.lower[d], hi[d] = b.upper[d]; break;
-      case Shape::sphere: lo[d] = b.center[d] - b.radius, hi[d] = b.center[d] + b.radius; break;
-      case Shape::cylinder: {
-        const double half = d == b.axis ? 0.5 * b.height : b.radius;
-        lo[d] = b.center[d] - half, hi[d] = b.center[d] + half;
-        break;
-      }
-    }
-  }
-}
-
-int lattice_k(int particles_per_cell, int dim) {
-  return int(std::lround(std::pow(double(particles_per_cell), 1.0 / dim)));
-}
-
 }  // namespace
 
 template <int dim>
@@ -108,82 +89,91 @@ Simulation<dim>::Simulation(MPI_Comm comm, const Scene& scene) : comm_(comm), sc
 template <int dim>
 Simulation<dim>::~Simulation() = default;
 
-/// Each rank creates only the lattice points it owns. A particle's id is its lattice index in
-/// its body's bounding box plus the sizes of the bodies before it: unique, and the same
-/// whatever the number of ranks.
+/// Each rank creates only the lattice points it owns (the lattice of scene.hpp, so the count
+/// is count_body_particles()). A particle's id is its lattice index in its body's cell range
+/// plus the sizes of the ranges of the bodies before it: unique, and the same whatever the
+/// number of ranks.
 template <int dim>
 void Simulation<dim>::create_particles() {
   const DomainSpec& D = scene_.domain;
   const double dx = D.cell_size;
   const NodeBox& own = grid_->owned();
-  std::uint64_t body_base = 0;
-  std::size_t estimate = 0;
-  for (std::size_t bi = 0; bi < scene_.bodies.size(); ++bi) {
-    const BodySpec& b = scene_.bodies[bi];
-    const MaterialSpec& mat = scene_.materials[b.material];
-    const int k = lattice_k(b.particles_per_cell, dim);
-    const double vol0 = std::pow(dx, dim) / b.particles_per_cell;
-    double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
-    body_bounds(b, dim, lo, hi);
-    // Body's cell range [c0, c1) per axis, and the cells this rank's nodes can own.
-    std::array<PetscInt, 3> c0{0, 0, 0}, c1{1, 1, 1}, r0{0, 0, 0}, r1{1, 1, 1};
-    std::uint64_t cells_in_box = 1;
-    for (int d = 0; d < dim; ++d) {
-      c0[d] = std::max<PetscInt>(0, PetscInt(std::floor((lo[d] - D.lower[d]) / dx)));
-      c1[d] = std::min<PetscInt>(D.cells[d], PetscInt(std::ceil((hi[d] - D.lower[d]) / dx)));
-      c1[d] = std::max(c1[d], c0[d] + 1);
-      cells_in_box *= std::uint64_t(c1[d] - c0[d]);
-      // Owned nodes [s, s+m) hold particles with grid coordinate in [s - 1/2, s + m - 1/2).
-      r0[d] = std::max(c0[d], own.start[d] - grid_->pad() - 1);
-      r1[d] = std::min(c1[d], own.start[d] + own.size[d] - grid_->pad() + 1);
+  // Visit every lattice point this rank owns: f(body, position, id).
+  auto for_each_owned_point = [&](auto&& f) {
+    std::uint64_t body_base = 0;
+    for (const BodySpec& b : scene_.bodies) {
+      const int k = lattice_per_axis(b.particles_per_cell, dim);
+      const int sub = b.particles_per_cell;  // k^dim
+      std::array<std::int64_t, 3> first, last, r0{0, 0, 0}, r1{0, 0, 0}, extent{1, 1, 1};
+      body_cell_range(D, b, first, last);
+      std::uint64_t cells_in_range = 1;
+      for (int d = 0; d < dim; ++d) {
+        extent[d] = last[d] - first[d] + 1;
+        cells_in_range *= std::uint64_t(extent[d]);
+        // Owned nodes [s, s+m) hold the particles with grid coordinate in [s - 1/2, s + m - 1/2):
+        // visit only cells that can contain such points (a cell of margin; ownership decides).
+        r0[d] = std::max<std::int64_t>(first[d], own.start[d] - grid_->pad() - 1);
+        r1[d] = std::min<std::int64_t>(last[d], own.start[d] + own.size[d] - grid_->pad());
+      }
+      for (std::int64_t cz = r0[2]; cz <= r1[2]; ++cz)
+        for (std::int64_t cy = r0[1]; cy <= r1[1]; ++cy)
+          for (std::int64_t cx = r0[0]; cx <= r1[0]; ++cx)
+            for (int s = 0; s < sub; ++s) {
+              const std::int64_t c[3] = {cx, cy, cz};
+              const int sd[3] = {s % k, (s / k) % k, s / (k * k)};
+              double x[3] = {0, 0, 0};
+              for (int d = 0; d < dim; ++d) x[d] = lattice_coordinate(D.lower[d], dx, c[d], sd[d], k);
+              if (!body_contains(b, dim, x)) continue;
+              const std::uint64_t cell =
+                  std::uint64_t(((cz - first[2]) * extent[1] + (cy - first[1])) * extent[0] + (cx - first[0]));
+              const std::uint64_t pid = body_base + cell * sub + s;
+              if (b.jitter > 0)
+                for (int d = 0; d < dim; ++d) x[d] += b.jitter * (uniform01(b.seed, pid, d) - 0.5) * dx / k;
+              if (grid_->owner_rank(grid_->template owner_node<Kernel>(x)) != rank_) continue;
+              Vec<dim> pos;
+              for (int d = 0; d < dim; ++d) pos[d] = x[d];
+              f(b, pos, pid);
+            }
+      body_base += cells_in_range * sub;
     }
-    const int sub = int(std::pow(k, dim));
-    if (estimate == 0) estimate = std::size_t(cells_in_box) * sub / std::max(1, size_);
-    for (PetscInt cz = r0[2]; cz < r1[2]; ++cz)
-      for (PetscInt cy = r0[1]; cy < r1[1]; ++cy)
-        for (PetscInt cx = r0[0]; cx < r1[0]; ++cx)
-          for (int s = 0; s < sub; ++s) {
-            const PetscInt c[3] = {cx, cy, cz};
-            const int sd[3] = {s % k, (s / k) % k, s / (k * k)};
-            double x[3] = {0, 0, 0};
-            for (int d = 0; d < dim; ++d) x[d] = D.lower[d] + (c[d] + (sd[d] + 0.5) / k) * dx;
-            if (!body_contains(b, dim, x)) continue;
-            const std::uint64_t cell =
-                std::uint64_t((cz - c0[2]) * (c1[1] - c0[1]) + (cy - c0[1])) * (c1[0] - c0[0]) + (cx - c0[0]);
-            const std::uint64_t pid = body_base + cell * sub + s;
-            if (b.jitter > 0)
-              for (int d = 0; d < dim; ++d) x[d] += b.jitter * (uniform01(b.seed, pid, d) - 0.5) * dx / k;
-            if (grid_->owner_rank(grid_->template owner_node<Kernel>(x)) != rank_) continue;
-            Vec<dim> pos, vel;
-            for (int d = 0; d < dim; ++d) pos[d] = x[d], vel[d] = b.velocity[d];
-            if (particles_.size() == 0) particles_.reserve(estimate + estimate / 8 + 64);
-            particles_.add(pos, vel, mat.density * vol0, vol0, b.material, pid);
-          }
-    body_base += cells_in_box * sub;
-  }
-  // Room for particles arriving by migration, so vectors rarely reallocate.
-  particles_.reserve(particles_.size() + particles_.size() / 8 + 64);
+  };
+  // Count, then fill: exact capacity (plus room for particles arriving by migration), so the
+  // arrays never grow by doubling.
+  std::size_t n = 0;
+  for_each_owned_point([&](const BodySpec&, const Vec<dim>&, std::uint64_t) { ++n; });
+  particles_.reserve(n + n / 16 + 64);
+  for_each_owned_point([&](const BodySpec& b, const Vec<dim>& pos, std::uint64_t pid) {
+    const double vol0 = std::pow(dx, dim) / b.particles_per_cell;
+    Vec<dim> vel;
+    for (int d = 0; d < dim; ++d) vel[d] = b.velocity[d];
+    particles_.add(pos, vel, scene_.materials[b.material].density * vol0, vol0, b.material, pid);
+  });
 }
 
-/// Sort by (material, owner node, id): material runs for the kernels' dispatch, cache locality
-/// on the grid, and a canonical order independent of history.
+/// Sort by (material, owner node): material runs for the kernels' dispatch, and particles that
+/// share grid nodes next to each other in memory. A stable counting sort, O(particles + nodes).
 template <int dim>
 void Simulation<dim>::sort_particles() {
   Phase phase(Events::get().sort);
   const std::size_t n = particles_.size();
   const NodeBox& own = grid_->owned();
-  std::vector<std::uint64_t> key(n);
+  const std::size_t nodes = std::size_t(own.count()) + 1;  // + 1: a particle not (yet) owned here
+  std::vector<std::uint32_t> key(n), start(materials_.size() * nodes + 1, 0);
   for (std::size_t p = 0; p < n; ++p) {
     const auto node = grid_->template owner_node<Kernel>(&particles_.x[dim * p]);
-    const PetscInt local = own.contains(node) ? own.index(node[0], node[1], node[2]) : own.count();
-    key[p] = std::uint64_t(particles_.material[p]) * std::uint64_t(own.count() + 1) + std::uint64_t(local);
+    const std::size_t local = own.contains(node) ? own.index(node[0], node[1], node[2]) : nodes - 1;
+    key[p] = std::uint32_t(particles_.material[p] * nodes + local);
+    ++start[key[p] + 1];
   }
+  for (std::size_t k = 1; k < start.size(); ++k) start[k] += start[k - 1];
   std::vector<std::uint32_t> perm(n);
-  std::iota(perm.begin(), perm.end(), 0u);
-  std::sort(perm.begin(), perm.end(), [&](std::uint32_t a, std::uint32_t b) {
-    return key[a] != key[b] ? key[a] < key[b] : particles_.id[a] < particles_.id[b];
-  });
-  particles_.permute(perm);
+  bool identity = true;
+  for (std::size_t p = 0; p < n; ++p) {
+    const std::uint32_t q = start[key[p]]++;
+    perm[q] = std::uint32_t(p);
+    identity = identity && q == p;
+  }
+  if (!identity) particles_.permute(perm);  // often nothing moved far enough to reorder
 }
 
 template <int dim>

@@ -364,3 +364,17 @@ TEST(MakeMaterial, BuildsNamedModel) {
 }
 
 }  // namespace
+
+// gamma = 1 (isothermal Tait) has energy K((J - 1) - ln J): finite, and P = dpsi/dF still holds.
+TEST(FluidGammaOne, EnergyIsFiniteAndConsistent) {
+  const Fluid<2> m{2e5, 1.0, 0.0, 1000.0};
+  Mat<2> F;
+  F << 0.9, 0.0, 0.0, 0.95;
+  const double J = F.determinant();
+  EXPECT_NEAR(m.energy(F, 0), 2e5 * ((J - 1) - std::log(J)), 1e-9);
+  // dpsi/dJ = -p = K (1 - 1/J): central difference in J along F -> s F.
+  const double h = 1e-6;
+  Mat<2> Fp = std::sqrt(1 + h / J) * F, Fm = std::sqrt(1 - h / J) * F;
+  const double dpsi_dJ = (m.energy(Fp, 0) - m.energy(Fm, 0)) / (2 * h);
+  EXPECT_NEAR(dpsi_dJ, -m.pressure(J), 1e-4 * 2e5);
+}

@@ -207,3 +207,19 @@ void expect_same_as_one_rank(const std::string& toml, int steps, double fixed_dt
 
 TEST(Decomposition, SameAsOneRank2D) { expect_same_as_one_rank<2>(moving_2d, 100, 1e-3); }
 TEST(Decomposition, SameAsOneRank3D) { expect_same_as_one_rank<3>(moving_3d, 100, 1e-3); }
+
+// Each rank creates its own particles; together they are exactly the scene's lattice points.
+TEST(Creation, CountMatchesSceneLattice) {
+  for (const char* toml : {moving_2d, moving_3d}) {
+    const Scene scene = test::scene_from(toml);
+    std::size_t expected = 0;
+    for (std::size_t b = 0; b < scene.bodies.size(); ++b) expected += count_body_particles(scene, int(b));
+    if (scene.domain.dim == 2) {
+      Simulation<2> sim(PETSC_COMM_WORLD, scene);
+      EXPECT_EQ(sim.totals().particles, expected);
+    } else {
+      Simulation<3> sim(PETSC_COMM_WORLD, scene);
+      EXPECT_EQ(sim.totals().particles, expected);
+    }
+  }
+}

@@ -100,6 +100,7 @@ struct Fluid {
   /// psi(J) = -int_1^J p dJ', so that P = dpsi/dF = -p J F^-T.
   double energy(const Mat<dim>& F, double /*plastic*/) const {
     const double J = F.determinant();
+    if (std::abs(gamma - 1) < 1e-8) return bulk_modulus * ((J - 1) - std::log(J));  // the gamma -> 1 limit
     return bulk_modulus / gamma * ((std::pow(J, 1 - gamma) - 1) / (gamma - 1) + (J - 1));
   }
   double wave_speed() const { return std::sqrt(bulk_modulus / density); }
