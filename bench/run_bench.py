@@ -412,8 +412,15 @@ def main():
         if rows:
             log("  cpu share %-7s median %.2f (CPU s / wall s per process and rank)" % (name, med(rows, "cpu_share")))
     if starved:
-        log("  the machine was busy during %d run(s) (%s): medians discount them, but the ranges are wide"
+        log("  the machine was busy during %d run(s) (%s): the ranges are wide"
             % (len(starved), ", ".join("%s #%d" % s for s in starved)))
+        floors = {"refmpm": 0.9, "firn-1": 0.75, "firn-2": 0.75}
+        clean = {k: [r for r in rows if r["cpu_share"] >= floors[k]] for k, rows in
+                 (("refmpm", ref), ("firn-1", f1), ("firn-2", f2))}
+        if all(clean.values()):
+            c_ref, c1, c2 = (med(clean[k], "ps") for k in ("refmpm", "firn-1", "firn-2"))
+            log("  without the busy runs: refmpm %.4e, firn-1 %.4e, firn-2 %.4e; firn-1/refmpm %.3f, "
+                "firn-2/firn-1 %.3f" % (c_ref, c1, c2, c1 / c_ref, c2 / c1))
     for name, msg in failures.items():
         log("FAILED %s: %s" % (name, msg))
 

@@ -24,23 +24,30 @@ struct LocalLayout {
   }
 };
 
-/// The stencil as a 3-D box (2-D: one layer, weight 1): per axis the weights, their
-/// derivatives and the offsets a - fx of the nodes from the particle, in cells.
+/// A particle's kernel stencil as a 3-D box of nodes (2-D: one layer of weight 1): per axis the
+/// weights, their derivatives (w.r.t. the grid coordinate) and the offsets a - fx of the nodes
+/// from the particle, in cells; and where the box starts in the ghosted local array.
 template <int dim>
 struct Box {
   static constexpr int n = Kernel::support;
   static constexpr int nz = dim == 3 ? n : 1;
   double w[3][n], dw[3][n], d[3][n];
-  std::ptrdiff_t origin;  // offset of the stencil's first node in the local array
+  std::ptrdiff_t origin;
 
-  Box(const Stencil<dim, Kernel>& s, const LocalLayout<dim>& L) : origin(L.offset(s.base)) {
-    for (int ax = 0; ax < 3; ++ax)
-      for (int a = 0; a < n; ++a) {
-        const bool real = ax < dim;
-        w[ax][a] = real ? s.w[ax][a] : (a == 0 ? 1.0 : 0.0);
-        dw[ax][a] = real ? s.dw[ax][a] : 0.0;
-        d[ax][a] = real ? a - s.fx[ax] : 0.0;
+  Box(const double* x, const Grid<dim>& grid, const LocalLayout<dim>& L) {
+    std::array<PetscInt, 3> base{0, 0, 0};
+    for (int ax = 0; ax < 3; ++ax) {
+      if (ax < dim) {
+        const double xg = (x[ax] - grid.origin()[ax]) * grid.inv_dx();
+        base[ax] = Kernel::base(xg);
+        const double fx = xg - base[ax];
+        Kernel::weights(fx, w[ax], dw[ax]);
+        for (int a = 0; a < n; ++a) d[ax][a] = a - fx;
+      } else {
+        for (int a = 0; a < n; ++a) w[ax][a] = a == 0, dw[ax][a] = 0, d[ax][a] = 0;
       }
+    }
+    origin = L.offset(base);
   }
 };
 
@@ -71,8 +78,7 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
   const double dx = grid.dx(), inv_dx = grid.inv_dx();
   const double Dinv = Kernel::inertia_inv * inv_dx * inv_dx;
   for (std::size_t p = begin; p < end; ++p) {
-    const Stencil<dim, Kernel> s(&P.x[dim * p], grid.origin(), inv_dx);
-    const Box<dim> box(s, L);
+    const Box<dim> box(&P.x[dim * p], grid, L);
     const Eigen::Map<const Mat<dim>> C(&P.C[nm * p]), F(&P.F[nm * p]);
     const double m = P.mass[p], vol = P.volume0[p];
     const Mat<dim> A = (m * C - (dt * vol * Dinv) * model.kirchhoff(F, C, P.plastic[p])) * dx;
@@ -135,8 +141,7 @@ void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
   const double dx = grid.dx(), inv_dx = grid.inv_dx();
   const double Dinv = Kernel::inertia_inv * inv_dx * inv_dx;  // MLS/APIC inverse inertia
   for (std::size_t p = begin; p < end; ++p) {
-    const Stencil<dim, Kernel> s(&P.x[dim * p], grid.origin(), inv_dx);
-    const Box<dim> box(s, L);
+    const Box<dim> box(&P.x[dim * p], grid, L);
     const Eigen::Map<const Vec<dim>> v(&P.v[dim * p]);
     const Eigen::Map<const Mat<dim>> C(&P.C[nm * p]), F(&P.F[nm * p]);
     const double m = P.mass[p], vol = P.volume0[p];
@@ -195,13 +200,11 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
   const double Dinv = Kernel::inertia_inv * inv_dx * inv_dx;
   double max_speed2 = report.max_speed * report.max_speed;
   for (std::size_t p = begin; p < end; ++p) {
-    Eigen::Map<Vec<dim>> x(&P.x[dim * p]), v(&P.v[dim * p]);
-    Eigen::Map<Mat<dim>> C(&P.C[nm * p]), F(&P.F[nm * p]);
-    const Stencil<dim, Kernel> s(x.data(), grid.origin(), inv_dx);
+    const Eigen::Map<const Vec<dim>> x(&P.x[dim * p]), v(&P.v[dim * p]);
 
     // Gather from the stencil: v = sum w v_i, B = sum w v_i (a - fx)^T, grad v = sum v_i grad w^T
     // (and for FLIP the old velocity). Plain arrays keep the accumulators in registers.
-    const Box<dim> box(s, L);
+    const Box<dim> box(x.data(), grid, L);
     Vec<dim> v_grid, v_old = Vec<dim>::Zero();
     Mat<dim> B = Mat<dim>::Zero(), grad_v = Mat<dim>::Zero();
     if constexpr (scheme == Transfer::mls) {
@@ -248,31 +251,40 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
     }
     Vec<dim> v_new = v_grid;
     if constexpr (scheme == Transfer::flip) v_new = flip_blend * (Vec<dim>(v) + v_grid - v_old) + (1 - flip_blend) * v_grid;
-    const Mat<dim> F_old = F;
-    Mat<dim> F_new = F_old + dt * (grad_v * F_old);
+    // F <- (I + dt grad v) F, written out: Eigen's generic 3x3 product on Maps costs twice as much.
+    Mat<dim> F_new;
+    const double* Fo = &P.F[nm * p];
+    for (int j = 0; j < dim; ++j)
+      for (int i = 0; i < dim; ++i) {
+        double sum = 0;
+        for (int k = 0; k < dim; ++k) sum += grad_v(i, k) * Fo[k + j * dim];
+        F_new(i, j) = Fo[i + j * dim] + dt * sum;
+      }
     model.project(F_new, P.plastic[p]);
     const Vec<dim> x_new = (Vec<dim>(x) + dt * v_grid).cwiseMax(lower).cwiseMin(upper);
 
     const double speed2 = v_new.squaredNorm();
-    if (report.bad_particle == G2PReport::none) {
-      // One finiteness test for all of v and F; the CFL test on the squared displacement.
-      if (!std::isfinite(speed2 + F_new.sum())) {
-        report.bad_particle = p;
-        report.problem = "velocity or deformation gradient is not finite";
-      } else if (v_grid.squaredNorm() * dt * dt > dx * dx) {
-        report.bad_particle = p;
-        report.problem = "moved more than one cell in a step (CFL condition violated)";
-      } else if (!Model::allows_inversion && !(F_new.determinant() > 0)) {
-        report.bad_particle = p;
-        report.problem = "deformation gradient inverted (J <= 0)";
-      }
+    // One branch for every health check (rarely taken): finiteness of v and F, the CFL
+    // condition on the displacement, and no inversion for models that cannot take it.
+    const bool finite = std::isfinite(speed2 + F_new.sum());
+    const bool cfl = v_grid.squaredNorm() * dt * dt <= dx * dx;
+    const bool inverted = !Model::allows_inversion && !(F_new.determinant() > 0);
+    if (!(finite && cfl && !inverted) && report.bad_particle == G2PReport::none) {
+      report.bad_particle = p;
+      report.problem = !finite ? "velocity or deformation gradient is not finite"
+                       : !cfl  ? "moved more than one cell in a step (CFL condition violated)"
+                               : "deformation gradient inverted (J <= 0)";
     }
     max_speed2 = std::max(max_speed2, speed2);
     // Walls are impenetrable (x_new is clamped into the domain): a particle never leaves it.
-    x = x_new;
-    v = v_new;
-    C = C_new;
-    F = F_new;
+    for (int i = 0; i < dim; ++i) {
+      P.x[dim * p + i] = x_new[i];
+      P.v[dim * p + i] = v_new[i];
+    }
+    for (int k = 0; k < nm; ++k) {
+      P.C[nm * p + k] = C_new.data()[k];
+      P.F[nm * p + k] = F_new.data()[k];
+    }
   }
   report.max_speed = std::sqrt(max_speed2);
 }

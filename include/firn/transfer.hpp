@@ -44,22 +44,4 @@ G2PReport g2p(const double* local, const Grid<dim>& grid, const std::vector<Mate
               const TransferSettings& settings, double dt, const Vec<dim>& lower, const Vec<dim>& upper,
               Particles<dim>& particles);
 
-/// The kernel's stencil for one particle: base node, and weights and derivatives per axis.
-template <int dim, class Kernel = QuadraticBSpline>
-struct Stencil {
-  static constexpr int n = Kernel::support;
-  std::array<PetscInt, 3> base{0, 0, 0};
-  double fx[dim];
-  double w[dim][n], dw[dim][n];
-
-  Stencil(const double* x, const Vec<dim>& origin, double inv_dx) {
-    for (int d = 0; d < dim; ++d) {
-      const double xg = (x[d] - origin[d]) * inv_dx;
-      base[d] = Kernel::base(xg);
-      fx[d] = xg - base[d];
-      Kernel::weights(fx[d], w[d], dw[d]);
-    }
-  }
-};
-
 }  // namespace firn
