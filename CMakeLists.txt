@@ -48,7 +48,8 @@ target_include_directories(firn_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(firn_core PUBLIC firn_scene firn_io MPI::MPI_CXX PkgConfig::PETSc hdf5::hdf5
                                        Eigen3::Eigen)
 foreach(lib firn_scene firn_io firn_core)
-  target_compile_options(${lib} PRIVATE -Wall -Wextra)
+  # -fno-math-errno: sqrt/floor inline as instructions (results unchanged; errno is never read).
+  target_compile_options(${lib} PRIVATE -Wall -Wextra -fno-math-errno)
   if(FIRN_NATIVE)
     target_compile_options(${lib} PUBLIC -march=native)
   endif()

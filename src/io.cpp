@@ -456,6 +456,15 @@ Output::Output(MPI_Comm comm, std::string directory, int dim)
       std::error_code ec;
       fs::create_directories(directory_, ec);
       if (ec) throw std::runtime_error(context + ": cannot create: " + ec.message());
+      // A new run owns the directory's frames: remove an earlier run's, so that no stale,
+      // higher-numbered frame is left next to this run's (other files are left alone).
+      for (const auto& entry : fs::directory_iterator(directory_, ec)) {
+        const std::string name = entry.path().filename().string();
+        const bool frame = name.size() == 19 && name.rfind("particles_", 0) == 0 &&
+                           name.compare(16, 3, ".h5") == 0 &&
+                           name.find_first_not_of("0123456789", 10) == 16;
+        if (frame || name == "particles.xmf") fs::remove(entry.path(), ec);
+      }
       const fs::path csv = fs::path(directory_) / "diagnostics.csv";
       diagnostics_.open(csv, std::ios::trunc);
       if (!diagnostics_) {
@@ -474,6 +483,24 @@ Output::Output(MPI_Comm comm, std::string directory, int dim)
 }
 
 Output::~Output() = default;
+
+void Output::write_text(const std::string& name, const std::string& text) {
+  std::string error;
+  if (rank_ == 0) {
+    error = capture_error([&] {
+      const fs::path path = fs::path(directory_) / name, tmp = path.string() + ".tmp";
+      {
+        std::ofstream out(tmp, std::ios::trunc);
+        out << text;
+        if (!out.flush()) throw std::runtime_error(tmp.string() + ": write failed");
+      }
+      std::error_code ec;
+      fs::rename(tmp, path, ec);
+      if (ec) throw std::runtime_error(path.string() + ": cannot rename into place: " + ec.message());
+    });
+  }
+  agree_or_throw(comm_, error, "output file " + name);
+}
 
 void Output::write_particles(int frame, long step, double time, std::size_t n_local,
                              const std::vector<ParticleField>& fields) {

@@ -419,6 +419,7 @@ int run_dim(MPI_Comm comm, const Scene& scene, const RunOptions& options) {
     return 0;
   }
   Output out(comm, scene.output.directory, dim);
+  out.write_text("scene.toml", scene.text);  // exactly what ran, --set overrides included
   sim.run(&out);
   // Throughput over all ranks: every particle-step, divided by the slowest rank's stepping time.
   const Totals t = sim.totals();

@@ -58,9 +58,19 @@ def particle_count(args, work):
 def check_output(args, work):
     n = particle_count(args, work)
     out = os.path.join(work, "out")
+    # An earlier run's frame must go, a user's file must stay.
+    os.makedirs(out)
+    for name in ("particles_000999.h5", "notes.txt"):
+        open(os.path.join(out, name), "w").close()
     p = run(args, args.ranks, ["--output", out], work)
     if p.returncode != 0:
         fail("run failed", p)
+    if os.path.exists(os.path.join(out, "particles_000999.h5")) or not os.path.exists(os.path.join(out, "notes.txt")):
+        fail("a stale frame was kept, or a user's file removed")
+    # scene.toml holds what ran: it is itself a valid scene with the same particles.
+    q = subprocess.run([args.firn, os.path.join(out, "scene.toml"), "--check"], capture_output=True, text=True)
+    if q.returncode != 0 or f"particles {n}" not in q.stdout:
+        fail("scene.toml in the output is not the scene that ran: " + q.stdout + q.stderr)
     m = SUMMARY.search(p.stdout)
     if not m or int(m.group(2)) != n or int(m.group(1)) < 1:
         fail(f"no valid summary line for {n} particles", p)

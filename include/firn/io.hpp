@@ -39,7 +39,8 @@ void check_output_directory(const std::string& directory);
 
 class Output {
  public:
-  /// Collective. Creates `directory` if needed; rank 0 opens diagnostics.csv (truncating).
+  /// Collective. Creates `directory` if needed, removes an earlier run's particles_*.h5 and
+  /// particles.xmf from it; rank 0 opens diagnostics.csv (truncating).
   Output(MPI_Comm comm, std::string directory, int dim);
   ~Output();
   Output(const Output&) = delete;
@@ -50,6 +51,10 @@ class Output {
   /// include "position" (shape {dim}); the same names and shapes on every rank.
   void write_particles(int frame, long step, double time, std::size_t n_local,
                        const std::vector<ParticleField>& fields);
+
+  /// Collective: rank 0 writes a small text file (e.g. the scene that ran) into the directory,
+  /// atomically.
+  void write_text(const std::string& name, const std::string& text);
 
   /// Rank 0 appends a row to diagnostics.csv and flushes it; other ranks do nothing.
   void append_diagnostics(const DiagnosticsRow& row);
