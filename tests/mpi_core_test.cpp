@@ -201,6 +201,10 @@ void expect_same_as_one_rank(const std::string& toml, int steps, double fixed_dt
     for (std::size_t k = 0; k < s->second.size(); ++k) worst = std::max(worst, std::abs(s->second[k] - p->second[k]));
     moved = std::max(moved, std::abs(s->second[dim]));  // some velocity component is nonzero
   }
+  int size = 1;
+  MPI_Comm_size(PETSC_COMM_WORLD, &size);
+  std::printf("decomposition %dD: %zu particles, largest difference from 1 rank on %d ranks: %.2e\n", dim,
+              serial.size(), size, worst);
   EXPECT_LE(worst, 1e-10);
   EXPECT_GT(moved, 0.1);
 }
