@@ -23,7 +23,7 @@
 // each method's resident storage per particle and the extra peak during one migration. MPI's own
 // internal buffers are not counted (they are the same MPI for both).
 //
-// Options (PETSc style): -n 200000 -repeats 20 -warmup 2 -fractions 0.001,0.01,0.05
+// Options (PETSc style): -n 200000 -repeats 20 -prime 10 -fractions 0.001,0.01,0.05
 //   -decomp slab|grid -swarm_buffer 4 -methods firn,dmswarm,dmswarm+copy
 #include <petscdmswarm.h>
 
@@ -456,14 +456,14 @@ int run() {
   FIRN_MPI(MPI_Comm_rank(comm, &rank));
   FIRN_MPI(MPI_Comm_size(comm, &size));
 
-  PetscInt n = 200000, repeats = 20, warmup = 2, buffer = 4;
+  PetscInt n = 200000, repeats = 20, prime = 10, buffer = 4;
   PetscReal fr[16] = {0.001, 0.01, 0.05};
   PetscInt nfr = 16;
   PetscBool set = PETSC_FALSE;
   char decomp[32] = "slab", methods_opt[256] = "firn,dmswarm,dmswarm+copy";
   CHK(PetscOptionsGetInt(nullptr, nullptr, "-n", &n, nullptr));
   CHK(PetscOptionsGetInt(nullptr, nullptr, "-repeats", &repeats, nullptr));
-  CHK(PetscOptionsGetInt(nullptr, nullptr, "-warmup", &warmup, nullptr));
+  CHK(PetscOptionsGetInt(nullptr, nullptr, "-prime", &prime, nullptr));
   CHK(PetscOptionsGetInt(nullptr, nullptr, "-swarm_buffer", &buffer, nullptr));
   CHK(PetscOptionsGetRealArray(nullptr, nullptr, "-fractions", fr, &nfr, &set));
   if (!set) nfr = 3;
@@ -511,9 +511,9 @@ int run() {
   FIRN_MPI(MPI_Allreduce(&nn, &nn_max, 1, MPI_INT, MPI_MAX, comm));
   if (rank == 0) {
     std::printf("# migration_bench: np=%d decomp=%s (%dx%dx%d, periodic) neighbours/rank=%d N/rank=%lld "
-                "repeats=%lld warmup=%lld swarm_buffer=%lld bytes/particle(firn)=%zu\n",
+                "repeats=%lld prime=%lld swarm_buffer=%lld bytes/particle(firn)=%zu\n",
                 size, decomp, dims[0], dims[1], dims[2], nn_max, (long long)n, (long long)repeats,
-                (long long)warmup, (long long)buffer,
+                (long long)prime, (long long)buffer,
                 sizeof(double) * kDoubles + sizeof(std::int32_t) + sizeof(std::uint64_t));
     std::printf("# %-13s %7s %10s %10s %10s %10s %10s %14s\n", "method", "f", "moved/rank", "median_ms", "q1_ms",
                 "q3_ms", "min_ms", "peak_extra_MB");
@@ -521,79 +521,92 @@ int run() {
 
   std::uint64_t step = 0;
   bool all_ok = true;
-  for (PetscInt fi = 0; fi < nfr; ++fi) {
-    const double f = double(fr[fi]);
-    std::vector<Stats> st(M);
-    for (PetscInt rep = 0; rep < warmup + repeats; ++rep, ++step) {
-      const bool timed = rep >= warmup;
-      std::vector<Checksum> local(M);
-      std::vector<unsigned long long> sent(M);
-      for (int j = 0; j < M; ++j) {
-        const int m = int((j + rep) % M);  // rotate the order so drift and noise hit all alike
-        Method& me = *methods[m];
-        sent[m] = me.prepare(step, f);
-        FIRN_MPI(MPI_Barrier(comm));
-        const long long before = mem::mark();
-        const double t0 = MPI_Wtime();
-        me.migrate();
-        const double t = MPI_Wtime() - t0;
-        const long long extra = mem::peak.load() - before;
-        double tmax = 0;
-        long long extra_max = 0;
-        FIRN_MPI(MPI_Allreduce(&t, &tmax, 1, MPI_DOUBLE, MPI_MAX, comm));
-        FIRN_MPI(MPI_Allreduce(&extra, &extra_max, 1, MPI_LONG_LONG, MPI_MAX, comm));
-        local[m] = me.checksum();
-        const Checksum g = local[m].global(comm);
-        if (!(g == expected)) {
-          all_ok = false;
-          if (rank == 0)
-            std::printf("# FAIL %s step %llu: global count %llu (expected %llu) or id/hash sums differ\n", me.name(),
-                        (unsigned long long)step, (unsigned long long)g.count, (unsigned long long)expected.count);
-        }
-        if (timed) {
-          unsigned long long gsent = 0;
-          FIRN_MPI(MPI_Allreduce(&sent[m], &gsent, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, comm));
-          st[m].times.push_back(tmax);
-          st[m].peak_extra = std::max(st[m].peak_extra, extra_max);
-          st[m].moved += double(gsent) / double(size) / double(repeats);
-        }
-      }
-      // All methods must hold the same particles on every rank (same hash-driven moves).
-      int same = 1;
-      for (int m = 1; m < M; ++m) same = same && local[m] == local[0] && sent[m] == sent[0];
-      int all_same = 0;
-      FIRN_MPI(MPI_Allreduce(&same, &all_same, 1, MPI_INT, MPI_MIN, comm));
-      if (!all_same) {
+  std::vector<std::vector<Stats>> st(static_cast<std::size_t>(nfr), std::vector<Stats>(static_cast<std::size_t>(M)));
+  // One step: every method migrates the same moves; `stats` null means untimed.
+  auto one_step = [&](double f, std::vector<Stats>* stats) {
+    std::vector<Checksum> local(M);
+    std::vector<unsigned long long> sent(M);
+    for (int j = 0; j < M; ++j) {
+      const int m = int((j + step) % M);  // rotate the order so drift and noise hit all alike
+      Method& me = *methods[m];
+      sent[m] = me.prepare(step, f);
+      FIRN_MPI(MPI_Barrier(comm));
+      const long long before = mem::mark();
+      const double t0 = MPI_Wtime();
+      me.migrate();
+      const double t = MPI_Wtime() - t0;
+      const long long extra = mem::peak.load() - before;
+      double tmax = 0;
+      long long extra_max = 0;
+      FIRN_MPI(MPI_Allreduce(&t, &tmax, 1, MPI_DOUBLE, MPI_MAX, comm));
+      FIRN_MPI(MPI_Allreduce(&extra, &extra_max, 1, MPI_LONG_LONG, MPI_MAX, comm));
+      local[m] = me.checksum();
+      const Checksum g = local[m].global(comm);
+      if (!(g == expected)) {
         all_ok = false;
         if (rank == 0)
-          std::printf("# FAIL step %llu: the methods hold different particles on some rank\n", (unsigned long long)step);
+          std::printf("# FAIL %s step %llu: global count %llu (expected %llu) or id/hash sums differ\n", me.name(),
+                      (unsigned long long)step, (unsigned long long)g.count, (unsigned long long)expected.count);
+      }
+      if (stats) {
+        unsigned long long gsent = 0;
+        FIRN_MPI(MPI_Allreduce(&sent[m], &gsent, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, comm));
+        Stats& s = (*stats)[m];
+        s.times.push_back(tmax);
+        s.peak_extra = std::max(s.peak_extra, extra_max);
+        s.moved += double(gsent) / double(size) / double(repeats);
       }
     }
-    // Bit-exact check of every field of every particle after the block.
-    std::vector<int> ok(M, 1);
+    // All methods must hold the same particles on every rank (same hash-driven moves).
+    int same = 1;
+    for (int m = 1; m < M; ++m) same = same && local[m] == local[0] && sent[m] == sent[0];
+    int all_same = 0;
+    FIRN_MPI(MPI_Allreduce(&same, &all_same, 1, MPI_INT, MPI_MIN, comm));
+    if (!all_same) {
+      all_ok = false;
+      if (rank == 0)
+        std::printf("# FAIL step %llu: the methods hold different particles on some rank\n", (unsigned long long)step);
+    }
+    ++step;
+  };
+  // Bit-exact check of every field of every particle; returns per-method ok flags.
+  std::vector<int> ok(M, 1);
+  auto check_fields = [&](const char* when) {
     for (int m = 0; m < M; ++m) {
       unsigned long long bad = methods[m]->bad_particles(), gbad = 0;
       FIRN_MPI(MPI_Allreduce(&bad, &gbad, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, comm));
       if (gbad) {
         all_ok = false;
         ok[m] = 0;
-        if (rank == 0)
-          std::printf("# FAIL %s f=%g: %llu particles with wrong field values\n", methods[m]->name(), f, gbad);
+        if (rank == 0) std::printf("# FAIL %s %s: %llu particles with wrong field values\n", methods[m]->name(), when, gbad);
       }
     }
-    if (rank == 0)
+  };
+
+  // Untimed priming steps at the largest fraction: a simulation runs thousands of steps, and the
+  // first ones grow the arrays (std::vector doubling, DMSwarm's buffer) once.
+  const double fmax = *std::max_element(fr, fr + nfr);
+  for (PetscInt p = 0; p < prime; ++p) one_step(double(fmax), nullptr);
+  check_fields("after priming");
+  // Timed: fractions interleaved inside every repetition, so slow phases of the machine hit all.
+  for (PetscInt rep = 0; rep < repeats; ++rep)
+    for (PetscInt fi = 0; fi < nfr; ++fi) one_step(double(fr[fi]), &st[fi]);
+  check_fields("at the end");
+
+  if (rank == 0)
+    for (PetscInt fi = 0; fi < nfr; ++fi)
       for (int m = 0; m < M; ++m) {
-        const auto& t = st[m].times;
+        const auto& t = st[fi][m].times;
+        const double f = double(fr[fi]);
         const double med = 1e3 * median_of(t), q1 = 1e3 * median_of(t, 0.25), q3 = 1e3 * median_of(t, 0.75),
                      mn = 1e3 * (t.empty() ? 0 : *std::min_element(t.begin(), t.end()));
         std::printf("  %-13s %7.4f %10.0f %10.3f %10.3f %10.3f %10.3f %14.2f\n", methods[m]->name(), f,
-                    st[m].moved, med, q1, q3, mn, double(st[m].peak_extra) / 1048576.0);
-        std::printf("RESULT,np=%d,decomp=%s,n=%lld,method=%s,f=%g,moved=%.0f,median_ms=%.4f,q1_ms=%.4f,q3_ms=%.4f,"
-                    "min_ms=%.4f,peak_extra_bytes=%lld,ok=%d\n",
-                    size, decomp, (long long)n, methods[m]->name(), f, st[m].moved, med, q1, q3, mn,
-                    st[m].peak_extra, ok[m]);
+                    st[fi][m].moved, med, q1, q3, mn, double(st[fi][m].peak_extra) / 1048576.0);
+        std::printf("RESULT,np=%d,decomp=%s,n=%lld,buffer=%lld,method=%s,f=%g,moved=%.0f,median_ms=%.4f,q1_ms=%.4f,"
+                    "q3_ms=%.4f,min_ms=%.4f,peak_extra_bytes=%lld,ok=%d\n",
+                    size, decomp, (long long)n, (long long)buffer, methods[m]->name(), f, st[fi][m].moved, med, q1,
+                    q3, mn, st[fi][m].peak_extra, ok[m]);
       }
-  }
 
   // Resident storage of each method: at construction, and now (after all migrations, so with any
   // capacity the migrations left behind), max over ranks, per particle held.

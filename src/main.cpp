@@ -157,7 +157,7 @@ int main(int argc, char** argv) {
       if (!args.output.empty()) args.overrides.push_back("output.directory=\"" + args.output + "\"");
       const std::string text = broadcast_file(comm, rank, args.scene);
       const firn::Scene scene = firn::parse_scene(text, args.scene, args.overrides);
-      check_output(comm, rank, scene.output.directory);
+      if (scene.output.enabled) check_output(comm, rank, scene.output.directory);
       firn::RunOptions options;
       options.check_only = args.check;
       options.after_setup = check_unused_options;

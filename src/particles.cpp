@@ -62,45 +62,63 @@ void Particles<dim>::remove_if(const std::vector<char>& flag) {
   std::size_t kept = 0;
   for (std::size_t p = 0; p < size(); ++p) {
     if (flag[p]) continue;
-    if (kept != p) {
-      move_slot(x, dim, p, kept);
-      move_slot(v, dim, p, kept);
-      move_slot(C, nmat, p, kept);
-      move_slot(F, nmat, p, kept);
-      mass[kept] = mass[p];
-      volume0[kept] = volume0[p];
-      plastic[kept] = plastic[p];
-      material[kept] = material[p];
-      id[kept] = id[p];
-    }
+    if (kept != p) copy(p, kept);
     ++kept;
   }
   resize(kept);
 }
 
 template <int dim>
+void Particles<dim>::copy(std::size_t from, std::size_t to) {
+  move_slot(x, dim, from, to);
+  move_slot(v, dim, from, to);
+  move_slot(C, nmat, from, to);
+  move_slot(F, nmat, from, to);
+  mass[to] = mass[from];
+  volume0[to] = volume0[from];
+  plastic[to] = plastic[from];
+  material[to] = material[from];
+  id[to] = id[from];
+}
+
+template <int dim>
 void Particles<dim>::permute(const std::vector<std::uint32_t>& perm) {
-  // Gather each field through the permutation with one scratch buffer at a time, so the
-  // extra memory is one field (at most dim*dim doubles per particle), not a second copy of all.
-  std::vector<double> scratch;
-  auto gather = [&](auto& field, int width) {
-    using T = typename std::decay_t<decltype(field)>::value_type;
-    static_assert(sizeof(T) <= sizeof(double));
-    scratch.resize(width * perm.size());
-    T* out = reinterpret_cast<T*>(scratch.data());
-    for (std::size_t q = 0; q < perm.size(); ++q)
-      std::memcpy(out + width * q, &field[width * std::size_t(perm[q])], sizeof(T) * width);
-    std::memcpy(field.data(), out, sizeof(T) * width * perm.size());
-  };
-  gather(x, dim);
-  gather(v, dim);
-  gather(C, nmat);
-  gather(F, nmat);
-  gather(mass, 1);
-  gather(volume0, 1);
-  gather(plastic, 1);
-  gather(material, 1);
-  gather(id, 1);
+  // In place, cycle by cycle (one particle of scratch and a bit per particle), so that sorting
+  // never needs a second copy of a field: peak memory stays the particles themselves.
+  std::vector<bool> done(perm.size(), false);
+  double saved[packed_doubles];
+  for (std::size_t start = 0; start < perm.size(); ++start) {
+    if (done[start] || perm[start] == start) continue;
+    pack(start, saved);
+    std::size_t q = start;
+    while (true) {
+      done[q] = true;
+      const std::size_t src = perm[q];
+      if (src == start) break;
+      copy(src, q);
+      q = src;
+    }
+    store(q, saved);
+  }
+}
+
+template <int dim>
+void Particles<dim>::store(std::size_t p, const double* in) {
+  std::copy_n(in, dim, &x[dim * p]);
+  in += dim;
+  std::copy_n(in, dim, &v[dim * p]);
+  in += dim;
+  std::copy_n(in, nmat, &C[nmat * p]);
+  in += nmat;
+  std::copy_n(in, nmat, &F[nmat * p]);
+  in += nmat;
+  mass[p] = *in++;
+  volume0[p] = *in++;
+  plastic[p] = *in++;
+  std::int64_t mat;
+  std::memcpy(&mat, in++, sizeof(double));
+  material[p] = static_cast<std::int32_t>(mat);
+  std::memcpy(&id[p], in, sizeof(double));
 }
 
 template <int dim>

@@ -747,12 +747,13 @@ std::vector<BodySpec> read_bodies(const Checker& c, const Scene& s) {
 
 OutputSpec read_output(const Checker& c, const toml::table& t) {
   const std::string p = "output";
-  c.check_keys(t, p, {"directory", "interval", "grid", "diagnostics_interval", "progress_seconds"});
+  c.check_keys(t, p, {"directory", "interval", "grid", "diagnostics_interval", "progress_seconds", "enabled"});
   OutputSpec o;
   o.directory = c.string(t, "directory", p, std::string("out"));
   if (o.directory.empty()) c.fail(t.get("directory"), "output.directory", "\"\" is empty (allowed: a directory path)");
   o.interval = c.number(t, "interval", p, 0.01, non_negative());
   o.grid = c.boolean(t, "grid", p, false);
+  o.enabled = c.boolean(t, "enabled", p, true);
   o.diagnostics_interval = c.small_integer(t, "diagnostics_interval", p, 1, Range{1, inf});
   o.progress_seconds = c.number(t, "progress_seconds", p, 5.0, positive());
   return o;

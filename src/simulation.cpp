@@ -418,9 +418,12 @@ int run_dim(MPI_Comm comm, const Scene& scene, const RunOptions& options) {
     }
     return 0;
   }
-  Output out(comm, scene.output.directory, dim);
-  out.write_text("scene.toml", scene.text);  // exactly what ran, --set overrides included
-  sim.run(&out);
+  std::unique_ptr<Output> out;
+  if (scene.output.enabled) {
+    out = std::make_unique<Output>(comm, scene.output.directory, dim);
+    out->write_text("scene.toml", scene.text);  // exactly what ran, --set overrides included
+  }
+  sim.run(out.get());
   // Throughput over all ranks: every particle-step, divided by the slowest rank's stepping time.
   const Totals t = sim.totals();
   double seconds = sim.stepping_seconds();

@@ -37,13 +37,16 @@ struct Particles {
   /// Remove particles whose flag is set, keeping the order of the others.
   void remove_if(const std::vector<char>& flag);
 
-  /// Reorder: new particle q is old particle perm[q] (perm is a permutation of 0..n-1).
+  /// Reorder in place: new particle q is old particle perm[q] (a permutation of 0..n-1).
   void permute(const std::vector<std::uint32_t>& perm);
+  /// Overwrite particle `to` with particle `from`.
+  void copy(std::size_t from, std::size_t to);
 
   // Packing for migration / IO: a particle is `packed_doubles` doubles (ints stored bitwise).
   static constexpr int packed_doubles = 2 * dim + 2 * nmat + 3 + 2;
   void pack(std::size_t p, double* out) const;
   void unpack_append(const double* in);
+  void store(std::size_t p, const double* in);  // overwrite particle p with a packed one
 
   Vec<dim> position(std::size_t p) const { return Eigen::Map<const Vec<dim>>(&x[dim * p]); }
   Vec<dim> velocity(std::size_t p) const { return Eigen::Map<const Vec<dim>>(&v[dim * p]); }

@@ -86,6 +86,7 @@ struct OutputSpec {
   bool grid = false;                  // also write grid_NNNNNN.h5 + grid.xmf
   int diagnostics_interval = 1;       // steps between diagnostics.csv rows
   double progress_seconds = 5.0;      // wall seconds between progress lines
+  bool enabled = true;                // false: write no files at all (benchmarks, dry runs)
 };
 
 struct Scene {
