@@ -18,7 +18,8 @@
 #SBATCH --time=01:00:00
 #SBATCH --output=firn-%j.out
 # Wall-time safety: 120 s before the time limit Slurm sends SIGTERM to this batch shell (B:),
-# which stops Firn cleanly below and reports where the output is. Firn writes every frame to a
+# which stops Firn cleanly below and reports where the output is (on SIGTERM Firn finishes the
+# step, writes a last frame at that time and exits with status 4). Firn writes every frame to a
 # temporary file and renames it, and rewrites particles.xmf the same way, so whatever moment the
 # run is stopped (even by the hard kill at the limit), every frame listed in particles.xmf is
 # complete and readable, and diagnostics.csv holds every row up to then.

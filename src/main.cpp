@@ -158,6 +158,7 @@ int main(int argc, char** argv) {
       const std::string text = broadcast_file(comm, rank, args.scene);
       const firn::Scene scene = firn::parse_scene(text, args.scene, args.overrides);
       if (scene.output.enabled) check_output(comm, rank, scene.output.directory);
+      firn::install_stop_handlers();
       firn::RunOptions options;
       options.check_only = args.check;
       options.after_setup = check_unused_options;
@@ -170,6 +171,9 @@ int main(int argc, char** argv) {
   } catch (const firn::StepFailure& e) {
     if (rank == 0) std::fprintf(stderr, "firn: run stopped: %s\n", e.what());
     status = 2;
+  } catch (const firn::Interrupted& e) {
+    if (rank == 0) std::fprintf(stderr, "firn: %s\n", e.what());
+    status = 4;
   } catch (const std::exception& e) {
     // A failure on this rank only: the others may be waiting in a collective, so abort them.
     std::fprintf(stderr, "firn: rank %d: error: %s\n", rank, e.what());

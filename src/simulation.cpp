@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <csignal>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -13,6 +14,19 @@
 #include "firn/grid_update.hpp"
 
 namespace firn {
+
+namespace {
+volatile std::sig_atomic_t stop_signal_received = 0;
+extern "C" void on_stop_signal(int) { stop_signal_received = 1; }
+}  // namespace
+
+void install_stop_handlers() {
+  std::signal(SIGTERM, on_stop_signal);
+  std::signal(SIGINT, on_stop_signal);
+  std::signal(SIGUSR1, on_stop_signal);
+}
+bool stop_signal() { return stop_signal_received != 0; }
+
 namespace {
 
 using Kernel = QuadraticBSpline;
@@ -231,10 +245,15 @@ void Simulation<dim>::step(double dt) {
       }
     }
     // One reduction per step: the fastest particle (for the next dt) and whether any blew up.
-    double mine[2] = {report.max_speed, report.bad_particle == G2PReport::none ? 0.0 : 1.0}, all[2];
-    FIRN_MPI(MPI_Allreduce(mine, all, 2, MPI_DOUBLE, MPI_MAX, comm_));
+    // One reduction per step: the fastest particle (for the next dt), whether any blew up, and
+    // whether any rank was asked to stop (SIGTERM at a job's wall-time limit).
+    double mine[3] = {report.max_speed, report.bad_particle == G2PReport::none ? 0.0 : 1.0,
+                      stop_signal() ? 1.0 : 0.0};
+    double all[3];
+    FIRN_MPI(MPI_Allreduce(mine, all, 3, MPI_DOUBLE, MPI_MAX, comm_));
     if (all[1] > 0) report_failure(report, dt);
     max_speed_ = all[0];
+    stop_requested_ = all[2] > 0;
     migrator_->migrate(particles_, dest_);
   }
   time_ += dt;
@@ -374,6 +393,16 @@ void Simulation<dim>::run(Output* out) {
       if (out) write_frame(*out, frame++);
       frame_written = true;
       while (next_output <= time_ + eps) next_output += O.interval > 0 ? O.interval : T.end;
+    }
+    if (stop_requested_) {
+      // Asked to stop (every rank knows, from the step's reduction): save what we have.
+      if (out && !frame_written) write_frame(*out, frame++);
+      if (out && O.diagnostics_interval > 0 && steps_ % O.diagnostics_interval != 0)
+        out->append_diagnostics(diagnostics_row(dt));
+      char text[160];
+      std::snprintf(text, sizeof text, "stopped by a signal at step %ld, time %.6g s of %.6g s; the last frame is %d",
+                    steps_, time_, T.end, frame - 1);
+      throw Interrupted(text);
     }
     const auto now = Clock::now();
     if (rank_ == 0 && std::chrono::duration<double>(now - last_progress).count() >= O.progress_seconds) {

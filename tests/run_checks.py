@@ -11,6 +11,8 @@ CHECK is one of:
   options    PETSc options: -log_view shows Firn's events; an unknown option is an error
              that writes nothing
   bad_np     a bad scene on several ranks: non-zero exit, the message printed once
+  signal     SIGTERM to mpirun mid-run (a job's wall-time limit): every rank stops after the
+             step, writes a last frame, says so; the output is complete and readable
 """
 import argparse
 import os
@@ -138,9 +140,36 @@ def check_bad_np(args, work):
     print("PASS bad_np")
 
 
+def check_signal(args, work):
+    import signal
+    import time
+    out = os.path.join(work, "out")
+    cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "--bind-to", "none", "-n", str(args.ranks),
+           args.firn, args.scene, "--output", out, "--set", "time.end=1000.0", "--set", "output.interval=0.5"]
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    p = subprocess.Popen(cmd, cwd=work, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not os.path.exists(os.path.join(out, "particles_000002.h5")) and time.time() < deadline:
+        time.sleep(0.2)
+    p.send_signal(signal.SIGTERM)
+    stdout, stderr = p.communicate(timeout=120)
+    print("$", " ".join(cmd), "-> SIGTERM ->", p.returncode)
+    m = re.search(r"stopped by a signal at step (\d+), time ([0-9.e+-]+) s of 1000 s; the last frame is (\d+)", stderr)
+    if p.returncode == 0 or not m:
+        fail("SIGTERM did not stop the run with its message", subprocess.CompletedProcess(cmd, p.returncode, stdout, stderr))
+    frames = firn_frames.list_frames(out)
+    c = subprocess.run([sys.executable, os.path.join(HERE, "check_output.py"), out], capture_output=True, text=True)
+    if c.returncode != 0 or len(frames) != int(m.group(3)) + 1:
+        fail("the output after SIGTERM is incomplete: " + c.stdout + c.stderr)
+    last = firn_frames.load_frame(frames[-1].path)
+    if last["step"] != int(m.group(1)) or abs(last["time"] - float(m.group(2))) > 1e-6 * float(m.group(2)):
+        fail(f"the last frame (step {last['step']}, t {last['time']}) is not the stopping step")
+    print("PASS signal:", m.group(0))
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("check", choices=["output", "blowup", "options", "bad_np"])
+    ap.add_argument("check", choices=["output", "blowup", "options", "bad_np", "signal"])
     ap.add_argument("firn")
     ap.add_argument("scene")
     ap.add_argument("workdir")
@@ -149,8 +178,9 @@ def main():
     args.scene = os.path.abspath(args.scene)
     shutil.rmtree(args.workdir, ignore_errors=True)
     os.makedirs(args.workdir)
-    {"output": check_output, "blowup": check_blowup, "options": check_options, "bad_np": check_bad_np}[args.check](
-        args, args.workdir)
+    checks = {"output": check_output, "blowup": check_blowup, "options": check_options, "bad_np": check_bad_np,
+              "signal": check_signal}
+    checks[args.check](args, args.workdir)
 
 
 if __name__ == "__main__":

@@ -18,6 +18,10 @@ struct RunError : std::runtime_error {
 struct StepFailure : RunError {
   using RunError::RunError;
 };
+/// The run was asked to stop by a signal; every rank throws it after the frame is written.
+struct Interrupted : RunError {
+  using RunError::RunError;
+};
 
 [[noreturn]] inline void petsc_failure(PetscErrorCode code, const char* call, const char* file, int line) {
   const char* text = nullptr;

@@ -77,7 +77,13 @@ class Simulation {
   long steps_ = 0;
   double stepping_seconds_ = 0, particle_steps_ = 0;
   std::vector<int> dest_;  // scratch: destination rank per particle
+  bool stop_requested_ = false;
 };
+
+/// SIGTERM, SIGINT and SIGUSR1 ask the run to stop: it finishes the step, writes a frame and
+/// throws Interrupted on every rank (at a job's wall-time limit the output stays complete).
+void install_stop_handlers();
+bool stop_signal();
 
 /// Run a parsed scene (dispatches on dim). Returns the process exit status.
 struct RunOptions {
