@@ -29,7 +29,7 @@ bool stop_signal() { return stop_signal_received != 0; }
 
 namespace {
 
-using Kernel = QuadraticBSpline;
+using Kernel = SolverKernel;
 using Clock = std::chrono::steady_clock;
 
 /// One PetscLogEvent per phase, so -log_view shows where the time goes.

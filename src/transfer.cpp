@@ -6,7 +6,6 @@
 namespace firn {
 namespace {
 
-using Kernel = QuadraticBSpline;
 
 /// Strides (in doubles) of the ghosted local array: one node is `dof` doubles, x fastest.
 template <int dim>
@@ -27,7 +26,7 @@ struct LocalLayout {
 /// A particle's kernel stencil as a 3-D box of nodes (2-D: one layer of weight 1): per axis the
 /// weights, their derivatives (w.r.t. the grid coordinate) and the offsets a - fx of the nodes
 /// from the particle, in cells; and where the box starts in the ghosted local array.
-template <int dim>
+template <int dim, class Kernel>
 struct Box {
   static constexpr int n = Kernel::support;
   static constexpr int nz = dim == 3 ? n : 1;
@@ -70,7 +69,7 @@ void for_each_material_run(const Particles<dim>& P, const std::vector<Material<d
 template <int dim>
 using Slots = Eigen::Matrix<double, 1 + dim, 1>;
 
-template <int dim, class Model>
+template <int dim, class Kernel, class Model>
 void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const Model& model, double dt,
              const Grid<dim>& grid, double* local) {
   constexpr int nm = dim * dim, n = Kernel::support;
@@ -78,7 +77,7 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
   const double dx = grid.dx(), inv_dx = grid.inv_dx();
   const double Dinv = Kernel::inertia_inv * inv_dx * inv_dx;
   for (std::size_t p = begin; p < end; ++p) {
-    const Box<dim> box(&P.x[dim * p], grid, L);
+    const Box<dim, Kernel> box(&P.x[dim * p], grid, L);
     const Eigen::Map<const Mat<dim>> C(&P.C[nm * p]), F(&P.F[nm * p]);
     const double m = P.mass[p], vol = P.volume0[p];
     const Mat<dim> A = (m * C - (dt * vol * Dinv) * model.kirchhoff(F, C, P.plastic[p])) * dx;
@@ -90,7 +89,7 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
       col[j].setZero();
       if (j < dim) col[j].template tail<dim>() = A.col(j);
     }
-    for (int c = 0; c < Box<dim>::nz; ++c)
+    for (int c = 0; c < Box<dim, Kernel>::nz; ++c)
       for (int b = 0; b < n; ++b) {
         const double wbc = box.w[1][b] * box.w[2][c];
         double* row = local + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
@@ -104,12 +103,12 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
 }
 
 /// Gather for MLS: v = sum w v_i and B = sum w v_i (a - fx)^T, with slot vectors.
-template <int dim>
-inline void gather_mls(const Box<dim>& box, const LocalLayout<dim>& L, const double* local, Vec<dim>& v,
+template <int dim, class Kernel>
+inline void gather_mls(const Box<dim, Kernel>& box, const LocalLayout<dim>& L, const double* local, Vec<dim>& v,
                        Mat<dim>& B) {
   constexpr int n = Kernel::support;
   Slots<dim> sum = Slots<dim>::Zero(), by = Slots<dim>::Zero(), bz = Slots<dim>::Zero(), bx = Slots<dim>::Zero();
-  for (int c = 0; c < Box<dim>::nz; ++c)
+  for (int c = 0; c < Box<dim, Kernel>::nz; ++c)
     for (int b = 0; b < n; ++b) {
       const double wbc = box.w[1][b] * box.w[2][c];
       const double* row = local + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
@@ -132,7 +131,7 @@ inline void gather_mls(const Box<dim>& box, const LocalLayout<dim>& L, const dou
   if constexpr (dim == 3) B.col(2) = bz.template tail<dim>();
 }
 
-template <int dim, Transfer scheme, class Model>
+template <int dim, class Kernel, Transfer scheme, class Model>
 void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const Model& model, double dt,
              const Grid<dim>& grid, double* local) {
   constexpr int nm = dim * dim;
@@ -141,7 +140,7 @@ void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
   const double dx = grid.dx(), inv_dx = grid.inv_dx();
   const double Dinv = Kernel::inertia_inv * inv_dx * inv_dx;  // MLS/APIC inverse inertia
   for (std::size_t p = begin; p < end; ++p) {
-    const Box<dim> box(&P.x[dim * p], grid, L);
+    const Box<dim, Kernel> box(&P.x[dim * p], grid, L);
     const Eigen::Map<const Vec<dim>> v(&P.v[dim * p]);
     const Eigen::Map<const Mat<dim>> C(&P.C[nm * p]), F(&P.F[nm * p]);
     const double m = P.mass[p], vol = P.volume0[p];
@@ -158,13 +157,13 @@ void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
       q[i] = m * v[i];
       for (int j = 0; j < dim; ++j) Ad[i][j] = A(i, j), Gd[i][j] = G(i, j);
     }
-    for (int c = 0; c < Box<dim>::nz; ++c)
-      for (int b = 0; b < Box<dim>::n; ++b) {
+    for (int c = 0; c < Box<dim, Kernel>::nz; ++c)
+      for (int b = 0; b < Box<dim, Kernel>::n; ++b) {
         const double wbc = box.w[1][b] * box.w[2][c];
         double* row = local + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
         double qbc[dim];  // momentum terms constant along the row
         for (int i = 0; i < dim; ++i) qbc[i] = q[i] + (affine ? Ad[i][1] * box.d[1][b] + Ad[i][2] * box.d[2][c] : 0.0);
-        for (int a = 0; a < Box<dim>::n; ++a) {
+        for (int a = 0; a < Box<dim, Kernel>::n; ++a) {
           double* node = row + a * L.stride[0];
           const double wt = box.w[0][a] * wbc;
           node[0] += wt * m;
@@ -190,7 +189,7 @@ void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
   }
 }
 
-template <int dim, Transfer scheme, class Model>
+template <int dim, class Kernel, Transfer scheme, class Model>
 void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, double dt, double flip_blend,
              const Vec<dim>& lower, const Vec<dim>& upper, Particles<dim>& P, std::size_t begin, std::size_t end,
              G2PReport& report) {
@@ -204,19 +203,19 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
 
     // Gather from the stencil: v = sum w v_i, B = sum w v_i (a - fx)^T, grad v = sum v_i grad w^T
     // (and for FLIP the old velocity). Plain arrays keep the accumulators in registers.
-    const Box<dim> box(x.data(), grid, L);
+    const Box<dim, Kernel> box(x.data(), grid, L);
     Vec<dim> v_grid, v_old = Vec<dim>::Zero();
     Mat<dim> B = Mat<dim>::Zero(), grad_v = Mat<dim>::Zero();
     if constexpr (scheme == Transfer::mls) {
-      gather_mls<dim>(box, L, local, v_grid, B);
+      gather_mls<dim, Kernel>(box, L, local, v_grid, B);
     } else {
       // v = sum w v_i, B = sum w v_i (a - fx)^T, grad v = sum v_i grad w^T, FLIP: old velocity.
       double vg[dim] = {}, vo[dim] = {}, Bs[dim][dim] = {}, Gs[dim][dim] = {};
-      for (int c = 0; c < Box<dim>::nz; ++c)
-        for (int b = 0; b < Box<dim>::n; ++b) {
+      for (int c = 0; c < Box<dim, Kernel>::nz; ++c)
+        for (int b = 0; b < Box<dim, Kernel>::n; ++b) {
           const double wbc = box.w[1][b] * box.w[2][c];
           const double* row = local + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
-          for (int a = 0; a < Box<dim>::n; ++a) {
+          for (int a = 0; a < Box<dim, Kernel>::n; ++a) {
             const double* node = row + a * L.stride[0];
             const double wt = box.w[0][a] * wbc;
             const double off[3] = {box.d[0][a], box.d[1][b], box.d[2][c]};
@@ -289,23 +288,23 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
   report.max_speed = std::sqrt(max_speed2);
 }
 
-template <int dim, Transfer scheme>
+template <int dim, class Kernel, Transfer scheme>
 void p2g_scheme(const Particles<dim>& P, const std::vector<Material<dim>>& materials, double dt,
                 const Grid<dim>& grid, double* local) {
   for_each_material_run(P, materials, [&](std::size_t b, std::size_t e, const auto& model) {
     if constexpr (scheme == Transfer::mls)
-      p2g_mls<dim>(P, b, e, model, dt, grid, local);
+      p2g_mls<dim, Kernel>(P, b, e, model, dt, grid, local);
     else
-      p2g_run<dim, scheme>(P, b, e, model, dt, grid, local);
+      p2g_run<dim, Kernel, scheme>(P, b, e, model, dt, grid, local);
   });
 }
 
-template <int dim, Transfer scheme>
+template <int dim, class Kernel, Transfer scheme>
 G2PReport g2p_scheme(const double* local, const Grid<dim>& grid, const std::vector<Material<dim>>& materials,
                      double dt, double blend, const Vec<dim>& lower, const Vec<dim>& upper, Particles<dim>& P) {
   G2PReport report;
   for_each_material_run(P, materials, [&](std::size_t b, std::size_t e, const auto& model) {
-    g2p_run<dim, scheme>(local, grid, model, dt, blend, lower, upper, P, b, e, report);
+    g2p_run<dim, Kernel, scheme>(local, grid, model, dt, blend, lower, upper, P, b, e, report);
   });
   return report;
 }
@@ -316,10 +315,10 @@ template <int dim>
 void p2g(const Particles<dim>& particles, const std::vector<Material<dim>>& materials,
          const TransferSettings& settings, double dt, Grid<dim>& grid, double* local) {
   switch (settings.scheme) {
-    case Transfer::mls: return p2g_scheme<dim, Transfer::mls>(particles, materials, dt, grid, local);
-    case Transfer::apic: return p2g_scheme<dim, Transfer::apic>(particles, materials, dt, grid, local);
-    case Transfer::pic: return p2g_scheme<dim, Transfer::pic>(particles, materials, dt, grid, local);
-    case Transfer::flip: return p2g_scheme<dim, Transfer::flip>(particles, materials, dt, grid, local);
+    case Transfer::mls: return p2g_scheme<dim, SolverKernel, Transfer::mls>(particles, materials, dt, grid, local);
+    case Transfer::apic: return p2g_scheme<dim, SolverKernel, Transfer::apic>(particles, materials, dt, grid, local);
+    case Transfer::pic: return p2g_scheme<dim, SolverKernel, Transfer::pic>(particles, materials, dt, grid, local);
+    case Transfer::flip: return p2g_scheme<dim, SolverKernel, Transfer::flip>(particles, materials, dt, grid, local);
   }
 }
 
@@ -329,10 +328,10 @@ G2PReport g2p(const double* local, const Grid<dim>& grid, const std::vector<Mate
               Particles<dim>& particles) {
   const double b = settings.flip_blend;
   switch (settings.scheme) {
-    case Transfer::mls: return g2p_scheme<dim, Transfer::mls>(local, grid, materials, dt, b, lower, upper, particles);
-    case Transfer::apic: return g2p_scheme<dim, Transfer::apic>(local, grid, materials, dt, b, lower, upper, particles);
-    case Transfer::pic: return g2p_scheme<dim, Transfer::pic>(local, grid, materials, dt, b, lower, upper, particles);
-    case Transfer::flip: return g2p_scheme<dim, Transfer::flip>(local, grid, materials, dt, b, lower, upper, particles);
+    case Transfer::mls: return g2p_scheme<dim, SolverKernel, Transfer::mls>(local, grid, materials, dt, b, lower, upper, particles);
+    case Transfer::apic: return g2p_scheme<dim, SolverKernel, Transfer::apic>(local, grid, materials, dt, b, lower, upper, particles);
+    case Transfer::pic: return g2p_scheme<dim, SolverKernel, Transfer::pic>(local, grid, materials, dt, b, lower, upper, particles);
+    case Transfer::flip: return g2p_scheme<dim, SolverKernel, Transfer::flip>(local, grid, materials, dt, b, lower, upper, particles);
   }
   return {};
 }

@@ -17,6 +17,10 @@
 
 namespace firn {
 
+/// The B-spline the solver runs with. The kernels are templated on it (p2g_run<dim, Kernel, ...>
+/// in transfer.cpp); the grid's ghost width, the padding and particle ownership derive from it.
+using SolverKernel = QuadraticBSpline;
+
 /// Grid slots per node: mass, dim velocity (momentum before the update), and for FLIP dim more
 /// (the forces before the update, the old velocity after it).
 inline int grid_dof(int dim, Transfer scheme) { return scheme == Transfer::flip ? 1 + 2 * dim : 1 + dim; }
