@@ -63,3 +63,9 @@ if(FIRN_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
 endif()
+
+# Optional benchmark of particle migration, Firn's Migrator against PETSc's DMSwarm
+# (bench/migration_bench.md): cmake --build build --target migration_bench
+add_executable(migration_bench EXCLUDE_FROM_ALL bench/migration_bench.cpp)
+target_link_libraries(migration_bench PRIVATE firn_core)
+target_compile_options(migration_bench PRIVATE -Wall -Wextra)

@@ -5,7 +5,8 @@
 // doubles, material int32, id uint64). Ranks sit on a periodic process grid (a 1-D chain along x by
 // default, or the 3-D grid MPI_Dims_create picks); a rank's neighbours are the distinct ranks of
 // its 3^3-1 neighbouring grid cells. Each repetition moves a fraction f of every rank's particles
-// to randomly chosen neighbours and times, interleaved in rotating order:
+// to randomly chosen neighbours (the fractions interleaved inside every repetition, after untimed
+// priming steps that let the arrays reach their steady capacity) and times, in rotating order:
 //   firn          Migrator<3>::migrate(particles, dest) on Firn's SoA Particles<3>
 //   dmswarm       DMSwarmMigrate(sw, PETSC_TRUE) on a DMSwarm that holds the particles itself
 //                 (destination ranks written into DMSwarmField_rank before the clock starts, as
@@ -15,7 +16,8 @@
 //                 and calling DMSwarm for migration would cost)
 // Which particles move, and where, is a hash of (id, step), so all three copies hold the same
 // particles on every rank after every step; that is checked, as are the global count, the sum of
-// ids, a sum of hashed ids, and (after each block) every field of every particle, bit for bit.
+// ids, a sum of hashed ids, and (after priming and at the end) every field of every particle, bit
+// for bit. Exit status 0 only if every check passed.
 //
 // Times are wall seconds per migration, max over ranks (barrier before each one); the table gives
 // median, quartiles and minimum over the timed repetitions. Memory: every C++ heap allocation

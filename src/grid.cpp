@@ -8,7 +8,7 @@ namespace firn {
 
 template <int dim>
 Grid<dim>::Grid(MPI_Comm comm, const DomainSpec& domain, int ghost_width, int dof)
-    : comm_(comm), dx_(domain.cell_size), pad_(ghost_width), dof_(dof) {
+    : comm_(comm), dx_(domain.cell_size), inv_dx_(1.0 / domain.cell_size), pad_(ghost_width), dof_(dof) {
   FIRN_MPI(MPI_Comm_rank(comm, &rank_));
   for (int d = 0; d < dim; ++d) {
     origin_[d] = domain.lower[d] - pad_ * dx_;

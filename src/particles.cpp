@@ -213,7 +213,23 @@ std::size_t Migrator<dim>::migrate(Particles<dim>& P, const std::vector<int>& de
                                   recv_count.data(), recv_displ.data(), particle, graph_));
   FIRN_MPI(MPI_Type_free(&particle));
 
-  if (sent) P.remove_if(leaving);
+  // Fill the holes the leavers left from the back: O(particles moved), not O(particles). The
+  // order changes, which the next sort by cell undoes.
+  if (sent) {
+    std::size_t n = P.size();
+    for (std::size_t h = 0; h < n; ++h) {
+      if (!leaving[h]) continue;
+      while (n > h + 1 && leaving[n - 1]) --n;
+      if (n == h + 1) {  // only leavers from h on
+        n = h;
+        break;
+      }
+      P.copy(n - 1, h);
+      leaving[h] = 0;
+      --n;
+    }
+    P.resize(n);
+  }
   for (std::size_t q = 0; q < arrived; ++q) P.unpack_append(&recv_[std::size_t(W) * q]);
   return sent;
 }

@@ -37,7 +37,7 @@ struct Box {
     std::array<PetscInt, 3> base{0, 0, 0};
     for (int ax = 0; ax < 3; ++ax) {
       if (ax < dim) {
-        const double xg = (x[ax] - grid.origin()[ax]) * grid.inv_dx();
+        const double xg = grid.grid_coordinate(x, ax);
         base[ax] = Kernel::base(xg);
         const double fx = xg - base[ax];
         Kernel::weights(fx, w[ax], dw[ax]);

@@ -103,8 +103,9 @@ int world_rank() {
 }
 
 template <int dim>
-void expect_p2g_conserves(const std::string& toml, Transfer scheme) {
-  Scene scene = test::scene_from(toml, {std::string("physics.transfer=\"") + to_string(scheme) + "\""});
+void expect_p2g_conserves(const std::string& toml, Transfer scheme, std::vector<std::string> overrides = {}) {
+  overrides.push_back(std::string("physics.transfer=\"") + to_string(scheme) + "\"");
+  Scene scene = test::scene_from(toml, overrides);
   Simulation<dim> sim(PETSC_COMM_WORLD, scene);
   for (int s = 0; s < 5; ++s) sim.step(sim.stable_dt());  // nonzero C, F: affine and stress terms active
   auto& grid = sim.grid();
@@ -139,6 +140,13 @@ void expect_p2g_conserves(const std::string& toml, Transfer scheme) {
 TEST(P2G, ConservesMassAndMomentum2D) {
   for (Transfer s : {Transfer::mls, Transfer::apic, Transfer::pic, Transfer::flip})
     expect_p2g_conserves<2>(moving_2d, s);
+}
+
+// One particle per cell puts particles exactly on ownership boundaries (cell centres, where
+// the nearest node changes): ownership and the kernels must agree on their base node.
+TEST(P2G, ConservesWithParticlesOnOwnershipBoundaries) {
+  expect_p2g_conserves<2>(moving_2d, Transfer::mls,
+                          {"bodies.0.particles_per_cell=1", "bodies.0.jitter=0.0", "bodies.1.particles_per_cell=1"});
 }
 
 TEST(P2G, ConservesMassAndMomentum3D) {

@@ -42,7 +42,7 @@ class Grid {
 
   // Geometry.
   double dx() const { return dx_; }
-  double inv_dx() const { return 1.0 / dx_; }
+  double inv_dx() const { return inv_dx_; }
   const Vec<dim>& origin() const { return origin_; }
   int pad() const { return pad_; }
   int dof() const { return dof_; }
@@ -64,11 +64,14 @@ class Grid {
   /// Release the local array after G2P.
   void end_g2p();
 
+  /// Grid coordinate of x on axis d. P2G/G2P and ownership must use this same expression, so
+  /// that a particle on a cell boundary gets the same base node everywhere.
+  double grid_coordinate(const double* x, int d) const { return (x[d] - origin_[d]) * inv_dx_; }
   /// The node a particle at x belongs to (kernel's base + 1 on every axis).
   template <class Kernel>
   std::array<PetscInt, 3> owner_node(const double* x) const {
     std::array<PetscInt, 3> n{0, 0, 0};
-    for (int d = 0; d < dim; ++d) n[d] = Kernel::base((x[d] - origin_[d]) / dx_) + 1;
+    for (int d = 0; d < dim; ++d) n[d] = Kernel::base(grid_coordinate(x, d)) + 1;
     return n;
   }
   /// Rank owning node n, or -1 if n is outside the grid.
@@ -90,7 +93,7 @@ class Grid {
   ::Vec local_ = nullptr, global_ = nullptr;  // PETSc vectors (firn::Vec is Eigen)
   double* local_array_ = nullptr;
   double* global_array_ = nullptr;
-  double dx_;
+  double dx_, inv_dx_;
   Vec<dim> origin_;
   int pad_, dof_;
   std::array<PetscInt, 3> nodes_{1, 1, 1};
