@@ -6,28 +6,12 @@ namespace firn {
 
 template <int dim>
 void Particles<dim>::reserve(std::size_t n) {
-  x.reserve(dim * n);
-  v.reserve(dim * n);
-  C.reserve(nmat * n);
-  F.reserve(nmat * n);
-  mass.reserve(n);
-  volume0.reserve(n);
-  plastic.reserve(n);
-  material.reserve(n);
-  id.reserve(n);
+  for_each_field([n](auto& field, int width) { field.reserve(width * n); });
 }
 
 template <int dim>
 void Particles<dim>::resize(std::size_t n) {
-  x.resize(dim * n);
-  v.resize(dim * n);
-  C.resize(nmat * n);
-  F.resize(nmat * n);
-  mass.resize(n);
-  volume0.resize(n);
-  plastic.resize(n);
-  material.resize(n);
-  id.resize(n);
+  for_each_field([n](auto& field, int width) { field.resize(width * n); });
 }
 
 template <int dim>
@@ -70,15 +54,7 @@ void Particles<dim>::remove_if(const std::vector<char>& flag) {
 
 template <int dim>
 void Particles<dim>::copy(std::size_t from, std::size_t to) {
-  move_slot(x, dim, from, to);
-  move_slot(v, dim, from, to);
-  move_slot(C, nmat, from, to);
-  move_slot(F, nmat, from, to);
-  mass[to] = mass[from];
-  volume0[to] = volume0[from];
-  plastic[to] = plastic[from];
-  material[to] = material[from];
-  id[to] = id[from];
+  for_each_field([=](auto& field, int width) { move_slot(field, width, from, to); });
 }
 
 template <int dim>

@@ -11,7 +11,9 @@
 // in F: they plug into the same two calls, without changes to the transfer code.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 #include <variant>
 #include <vector>
 
@@ -104,6 +106,193 @@ struct Fluid {
     return bulk_modulus / gamma * ((std::pow(J, 1 - gamma) - 1) / (gamma - 1) + (J - 1));
   }
   double wave_speed() const { return std::sqrt(bulk_modulus / density); }
+};
+
+/// Snow (Stomakhin et al. 2013): fixed-corotated elasticity on the elastic part F_E of
+/// F = F_E F_P, with Lame parameters hardened by h = min(exp(xi (1 - J_P)), max_hardening):
+///   psi = mu0 h |F_E - R_E|^2 + lambda0 h / 2 (J_E - 1)^2,
+///   tau = 2 mu0 h (F_E - R_E) F_E^T + lambda0 h (J_E - 1) J_E I.
+/// F holds F_E and `plastic` holds J_P = det F_P (1 at creation). project() clamps the singular
+/// values of the trial F_E to [1 - theta_c, 1 + theta_s] and moves the rest into F_P, keeping
+/// the total volume J = J_E J_P.
+/// max_hardening caps the factor h so that extreme compaction (J_P -> 0) cannot blow up the
+/// stiffness (and the CFL time step with it); the default +inf is the uncapped paper model.
+template <int dim>
+struct Snow {
+  // After project() every singular value of F_E is >= 1 - theta_c > 0, so F_E never inverts;
+  // an inverted trial F_E (a blown-up step) is left unprojected so that the transfer's
+  // J <= 0 check reports it instead of turning J_P negative.
+  static constexpr bool allows_inversion = false;
+  static constexpr double initial_plastic = 1.0;  // J_P at creation
+  double mu0, lambda0;       // Lame parameters of the unhardened snow (from E0, nu)
+  double theta_c, theta_s;   // critical compression and stretch
+  double xi;                 // hardening coefficient
+  double density;
+  double max_hardening = std::numeric_limits<double>::infinity();  // cap on exp(xi (1 - J_P))
+
+  static Snow from_youngs(double youngs_modulus, double poisson_ratio, double critical_compression,
+                          double critical_stretch, double hardening, double density,
+                          double max_hardening = std::numeric_limits<double>::infinity()) {
+    const Lame l = lame_parameters(youngs_modulus, poisson_ratio);
+    return Snow{l.mu, l.lambda, critical_compression, critical_stretch, hardening, density,
+                max_hardening};
+  }
+
+  double hardening_factor(double J_P) const {
+    return std::min(std::exp(xi * (1 - J_P)), max_hardening);
+  }
+
+  Mat<dim> kirchhoff(const Mat<dim>& F, const Mat<dim>& /*grad_v*/, double J_P) const {
+    const double h = hardening_factor(J_P);
+    const Mat<dim> R = polar_rotation<dim>(F);
+    const double J = F.determinant();
+    Mat<dim> tau = 2 * mu0 * h * (F - R) * F.transpose();
+    tau.diagonal().array() += lambda0 * h * (J - 1) * J;
+    return tau;
+  }
+
+  /// Return mapping: F = trial F_E on entry, the clamped F_E on exit; J_P *= J_E,trial / J_E,new.
+  /// A trial F_E already inside the bounds is left bitwise unchanged (and so is J_P).
+  void project(Mat<dim>& F, double& J_P) const {
+    SVD<dim> s = svd_rotations<dim>(F);
+    if (!(s.sigma(dim - 1) > 0)) return;  // inverted / degenerate trial: let the caller flag it
+    const double lo = 1 - theta_c, hi = 1 + theta_s;
+    bool inside = true;
+    for (int i = 0; i < dim; ++i) inside = inside && s.sigma(i) >= lo && s.sigma(i) <= hi;
+    if (inside) return;
+    double ratio = 1;  // det(F_E,trial) / det(F_E,new), as a product of per-axis ratios
+    for (int i = 0; i < dim; ++i) {
+      const double c = std::clamp(s.sigma(i), lo, hi);
+      ratio *= s.sigma(i) / c;
+      s.sigma(i) = c;
+    }
+    F = s.U * s.sigma.asDiagonal() * s.V.transpose();
+    J_P *= ratio;
+  }
+
+  double energy(const Mat<dim>& F, double J_P) const {
+    const double h = hardening_factor(J_P);
+    const double J = F.determinant();
+    return h * (mu0 * (F - polar_rotation<dim>(F)).squaredNorm() + 0.5 * lambda0 * (J - 1) * (J - 1));
+  }
+
+  /// P-wave speed sqrt(h (lambda0 + 2 mu0) / rho) at h = max_hardening if the cap is finite.
+  /// Uncapped, J_P (and with it h) has no bound, so no finite speed is safe for every state:
+  /// the unhardened speed (h = 1, i.e. a factor 1) is returned, and the scene should then set a
+  /// cap or a CFL number with margin for the compaction it expects (h = exp(xi (1 - J_P))).
+  double wave_speed() const {
+    const double h = std::isfinite(max_hardening) ? std::max(max_hardening, 1.0) : 1.0;
+    return std::sqrt(h * (lambda0 + 2 * mu0) / density);
+  }
+};
+
+/// Drucker-Prager sand (Klar et al. 2016): St-Venant-Kirchhoff elasticity in Hencky strain.
+/// With F_E = U diag(sigma) V^T and eps = log(sigma):
+///   psi = mu |eps|^2 + lambda/2 tr(eps)^2,  P = U diag((2 mu eps + lambda tr eps) / sigma) V^T,
+///   tau = P F^T = U diag(2 mu eps + lambda tr(eps)) U^T.
+/// Yield (stress form, principal Kirchhoff stresses s = 2 mu eps + lambda tr(eps) 1):
+///   f(s) = |dev s| + alpha tr(s) - k_c <= 0,
+///   alpha = sqrt(2/3) 2 sin(phi) / (3 - sin(phi))       (Klar et al.: triaxial compression
+///                                                        calibration to Mohr-Coulomb),
+///   k_c   = sqrt(2/3) 2 d c cos(phi) / (3 - sin(phi))   (cohesion c >= 0),
+/// i.e. for d = 3 the outer (triaxial-compression) Drucker-Prager cone of Mohr-Coulomb with
+/// friction angle phi and cohesion c: s_max - s_min = -(s_max + s_min) sin(phi) + 2 c cos(phi)
+/// on triaxial compression states. Cohesion only shifts the cone tip into tension, to the
+/// hydrostatic stress s_i = c cot(phi) (the Mohr-Coulomb apex) in 2-D and 3-D alike. In 2-D the
+/// same alpha(phi) is used, with d = 2 wherever Klar et al. write d.
+/// In strain terms (dev s = 2 mu eps_hat, tr s = (d lambda + 2 mu) tr eps) the plastic
+/// multiplier of Klar's Algorithm 2 is
+///   delta_gamma = |eps_hat| + (d lambda + 2 mu) / (2 mu) alpha tr(eps) - k_c / (2 mu).
+/// `plastic` holds 1 + q, q = accumulated plastic strain (the particles' common initial value
+/// 1.0 then means q = 0). With hardening on, phi = h0 + (h1 q - h3) exp(-h2 q) (degrees,
+/// Klar et al.: 35, 9, 0.2, 10); else phi = friction_angle (radians).
+/// The volume correction of Tampubolon et al. 2017 is not implemented: it needs a second
+/// scalar per particle (the log volume gained in tension), and `plastic` holds one.
+template <int dim>
+struct DruckerPrager {
+  static constexpr bool allows_inversion = false;  // log(sigma): J <= 0 is a blown-up step
+  static constexpr double initial_plastic = 1.0;   // 1 + q with q = 0
+  double mu, lambda;
+  double friction_angle;  // radians; used when !hardening
+  double cohesion;        // Pa, >= 0
+  double density;
+  bool hardening = false;
+  double h0 = 35, h1 = 9, h2 = 0.2, h3 = 10;  // degrees (Klar et al. 2016 values)
+
+  static double deg(double degrees) { return degrees * (3.14159265358979323846 / 180); }
+
+  double accumulated_strain(double plastic) const { return plastic - 1; }
+
+  /// Friction angle (radians) at accumulated plastic strain q.
+  double friction(double q) const {
+    if (!hardening) return friction_angle;
+    return deg(h0 + (h1 * q - h3) * std::exp(-h2 * q));
+  }
+  static double alpha_of(double phi) {
+    const double sp = std::sin(phi);
+    return std::sqrt(2.0 / 3.0) * 2 * sp / (3 - sp);
+  }
+  double cohesion_term(double phi) const {  // k_c
+    return std::sqrt(2.0 / 3.0) * 2 * dim * cohesion * std::cos(phi) / (3 - std::sin(phi));
+  }
+
+  /// Klar's delta_gamma (yield function in strain units) at Hencky strain eps, friction phi.
+  double yield_strain(const Vec<dim>& eps, double phi) const {
+    const double tr = eps.sum();
+    const Vec<dim> dev = eps.array() - tr / dim;
+    return dev.norm() + (dim * lambda + 2 * mu) / (2 * mu) * alpha_of(phi) * tr -
+           cohesion_term(phi) / (2 * mu);
+  }
+
+  Vec<dim> principal_kirchhoff(const Vec<dim>& eps) const {
+    return (2 * mu * eps).array() + lambda * eps.sum();
+  }
+
+  Mat<dim> kirchhoff(const Mat<dim>& F, const Mat<dim>& /*grad_v*/, double /*plastic*/) const {
+    const SVD<dim> s = svd_rotations<dim>(F);
+    const Vec<dim> eps = s.sigma.array().log();
+    return s.U * principal_kirchhoff(eps).asDiagonal() * s.U.transpose();
+  }
+
+  /// Return mapping in log-strain space (Klar et al. 2016, Alg. 2; non-associative: the
+  /// volume is kept in shear). tr(eps) beyond the (shifted) tip -> the tip, stress
+  /// s_i = c cot(phi) (stress-free without cohesion); else outside the cone -> radially onto it
+  /// in the deviatoric plane; inside -> F unchanged. q += |plastic strain increment|.
+  void project(Mat<dim>& F, double& plastic) const {
+    SVD<dim> s = svd_rotations<dim>(F);
+    if (!(s.sigma(dim - 1) > 0)) return;  // inverted / degenerate: let the caller flag it
+    const double q = accumulated_strain(plastic);
+    const double phi = friction(q);
+    const double alpha = alpha_of(phi);
+    const Vec<dim> eps = s.sigma.array().log();
+    const double tr = eps.sum();
+    const Vec<dim> eps_hat = eps.array() - tr / dim;
+    const double k = (dim * lambda + 2 * mu) / (2 * mu) * alpha;  // tr-coefficient of delta_gamma
+    const double kc = cohesion_term(phi) / (2 * mu);
+    Vec<dim> eps_new;
+    double dq;
+    if (alpha > 0 && k * tr > kc) {  // beyond the tip (tr > 0 without cohesion)
+      // Tip: hydrostatic strain e with (d lambda + 2 mu) e = c cot(phi), i.e. d k e = kc.
+      const double e_tip = kc / (dim * k);
+      eps_new.setConstant(e_tip);
+      dq = (eps - eps_new).norm();
+    } else {
+      const double dgamma = eps_hat.norm() + k * tr - kc;
+      if (dgamma <= 0) return;  // inside the cone: elastic
+      eps_new = eps - dgamma / eps_hat.norm() * eps_hat;
+      dq = dgamma;
+    }
+    s.sigma = eps_new.array().exp();
+    F = s.U * s.sigma.asDiagonal() * s.V.transpose();
+    plastic += dq;
+  }
+
+  double energy(const Mat<dim>& F, double /*plastic*/) const {
+    const Vec<dim> eps = svd_rotations<dim>(F).sigma.array().log();
+    const double tr = eps.sum();
+    return mu * eps.squaredNorm() + 0.5 * lambda * tr * tr;
+  }
+  double wave_speed() const { return std::sqrt((lambda + 2 * mu) / density); }
 };
 
 /// First Piola-Kirchhoff stress from any model's Kirchhoff stress: P = tau F^-T.

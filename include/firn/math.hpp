@@ -83,4 +83,57 @@ Mat<dim> polar_rotation(const Mat<dim>& F) {
   }
 }
 
+/// Singular value decomposition F = U diag(sigma) V^T with U, V proper rotations (det +1).
+/// Sign convention of Irving et al. 2004 / Stomakhin et al. 2013: sigma is sorted by
+/// decreasing magnitude, sigma[0] >= ... >= |sigma[dim-1]|, and only the last (smallest)
+/// entry may be negative, which it is exactly when det F < 0.
+template <int dim>
+struct SVD {
+  Mat<dim> U, V;
+  Vec<dim> sigma;
+};
+
+/// SVD with rotation factors (see SVD). 2-D in closed form: the polar rotation R of F
+/// (maximising tr(R^T F)) leaves S = R^T F symmetric with tr S >= 0, whose symmetric 2x2
+/// eigen-decomposition S = V diag(sigma) V^T (V a rotation) gives U = R V; tr S >= 0 makes the
+/// larger eigenvalue also the larger in magnitude. 3-D: Eigen::JacobiSVD (two-sided Jacobi,
+/// robust for repeated and zero singular values), then the last columns of U and V are flipped
+/// together with the sign of sigma[2] so that det U = det V = +1. Degenerate F (repeated, zero
+/// singular values, F = 0) still give rotations and reconstruct F to round-off.
+template <int dim>
+SVD<dim> svd_rotations(const Mat<dim>& F) {
+  static_assert(dim == 2 || dim == 3, "svd_rotations: 2-D or 3-D only");
+  SVD<dim> r;
+  if constexpr (dim == 2) {
+    const double c = F(0, 0) + F(1, 1), s = F(1, 0) - F(0, 1);
+    const double h = std::hypot(c, s);
+    Mat<2> R = Mat<2>::Identity();
+    if (h != 0) R << c / h, -s / h, s / h, c / h;
+    Mat<2> S = R.transpose() * F;
+    const double a = S(0, 0), d = S(1, 1), b = 0.5 * (S(0, 1) + S(1, 0));
+    const double half_diff = 0.5 * (a - d), mean = 0.5 * (a + d);
+    const double rad = std::hypot(half_diff, b);
+    // Eigenvector of the larger eigenvalue: angle theta with tan(2 theta) = 2b / (a - d).
+    const double theta = 0.5 * std::atan2(b, half_diff);
+    const double ct = std::cos(theta), st = std::sin(theta);
+    r.V << ct, -st, st, ct;
+    r.U = R * r.V;
+    r.sigma << mean + rad, mean - rad;
+  } else {
+    Eigen::JacobiSVD<Mat<3>> svd(F, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    r.U = svd.matrixU();
+    r.V = svd.matrixV();
+    r.sigma = svd.singularValues();
+    if (r.U.determinant() < 0) {
+      r.U.col(2) *= -1;
+      r.sigma(2) *= -1;
+    }
+    if (r.V.determinant() < 0) {
+      r.V.col(2) *= -1;
+      r.sigma(2) *= -1;
+    }
+  }
+  return r;
+}
+
 }  // namespace firn

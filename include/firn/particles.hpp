@@ -26,6 +26,20 @@ struct Particles {
 
   std::size_t size() const { return id.size(); }
 
+  /// f(field, values per particle) for every field: one list, so no operation forgets one.
+  template <class Fn>
+  void for_each_field(Fn&& f) {
+    f(x, dim);
+    f(v, dim);
+    f(C, nmat);
+    f(F, nmat);
+    f(mass, 1);
+    f(volume0, 1);
+    f(plastic, 1);
+    f(material, 1);
+    f(id, 1);
+  }
+
   void reserve(std::size_t n);
   void resize(std::size_t n);
   void clear() { resize(0); }

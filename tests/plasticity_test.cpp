@@ -1,0 +1,612 @@
+// Unit tests of the plasticity building blocks: svd_rotations (include/firn/math.hpp) and the
+// plastic models Snow and DruckerPrager (include/firn/materials.hpp), in 2-D and 3-D.
+//
+// Parameters: snow as in the issue, E0 = 1.4e5 Pa, nu = 0.2 (mu0 = 58333.3, lambda0 = 38888.9),
+// theta_c = 2.5e-2, theta_s = 7.5e-3, xi = 10, rho = 400 kg/m^3. Sand as in Klar et al. 2016:
+// E = 3.537e5 Pa, nu = 0.3, phi = 30 deg, rho = 2200 kg/m^3, without and with a cohesion of
+// 100 Pa. Stresses are O(1e2..1e4) Pa: stress tolerances are relative to a stress scale.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <functional>
+#include <limits>
+#include <random>
+#include <vector>
+
+#include "firn/materials.hpp"
+#include "firn/math.hpp"
+
+namespace {
+
+using firn::DruckerPrager;
+using firn::FixedCorotated;
+using firn::Mat;
+using firn::Snow;
+using firn::Vec;
+
+constexpr double kPi = 3.14159265358979323846;
+
+template <int dim>
+Mat<dim> random_matrix(std::mt19937& rng, double scale) {
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  Mat<dim> M;
+  for (int i = 0; i < dim; ++i)
+    for (int j = 0; j < dim; ++j) M(i, j) = scale * u(rng);
+  return M;
+}
+
+template <int dim>
+Mat<dim> random_rotation(std::mt19937& rng) {
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  if constexpr (dim == 2) {
+    const double t = kPi * u(rng);
+    Mat<2> R;
+    R << std::cos(t), -std::sin(t), std::sin(t), std::cos(t);
+    return R;
+  } else {
+    return Eigen::Quaterniond(u(rng), u(rng), u(rng), u(rng)).normalized().toRotationMatrix();
+  }
+}
+
+// F = I + scale * random with det F >= 0.5.
+template <int dim>
+Mat<dim> random_F(std::mt19937& rng, double scale) {
+  for (;;) {
+    const Mat<dim> F = Mat<dim>::Identity() + random_matrix<dim>(rng, scale);
+    if (F.determinant() >= 0.5) return F;
+  }
+}
+
+template <int dim>
+Mat<dim> from_singular(std::mt19937& rng, const Vec<dim>& sigma) {
+  return random_rotation<dim>(rng) * sigma.asDiagonal() * random_rotation<dim>(rng).transpose();
+}
+
+template <class T>
+class Dim : public ::testing::Test {};
+using Dims = ::testing::Types<std::integral_constant<int, 2>, std::integral_constant<int, 3>>;
+TYPED_TEST_SUITE(Dim, Dims);
+
+// ==========================================================================================
+// svd_rotations
+// ------------------------------------------------------------------------------------------
+// Checks of one decomposition. Rounding: the 2-D closed form is ~10 flops per entry, the 3-D
+// Jacobi SVD a few sweeps of plane rotations; both give ~10..100 ulp (measured <= 2e-15). The
+// tolerance 1e-12 (relative to |F| for the reconstruction) is ~5000 ulp, while a wrong sign
+// fix or a missing column flip gives an O(1) error.
+template <int dim>
+void check_svd(const Mat<dim>& F, const char* what) {
+  SCOPED_TRACE(what);
+  const firn::SVD<dim> s = firn::svd_rotations<dim>(F);
+  const Mat<dim> I = Mat<dim>::Identity();
+  EXPECT_LT((s.U.transpose() * s.U - I).norm(), 1e-12) << "F =\n" << F << "\nU =\n" << s.U;
+  EXPECT_LT((s.V.transpose() * s.V - I).norm(), 1e-12) << "F =\n" << F << "\nV =\n" << s.V;
+  EXPECT_NEAR(s.U.determinant(), 1.0, 1e-12) << "F =\n" << F;
+  EXPECT_NEAR(s.V.determinant(), 1.0, 1e-12) << "F =\n" << F;
+  const double scale = F.norm();
+  const Mat<dim> rec = s.U * s.sigma.asDiagonal() * s.V.transpose();
+  EXPECT_LE((rec - F).norm(), 1e-12 * scale) << "F =\n" << F << "\nreconstructed =\n" << rec;
+  // Ordering: sigma_0 >= ... >= |sigma_{d-1}|; all but the last non-negative.
+  for (int i = 0; i + 1 < dim; ++i) {
+    EXPECT_GE(s.sigma(i), -1e-12 * scale) << "sigma = " << s.sigma.transpose();
+    EXPECT_GE(s.sigma(i) - std::abs(s.sigma(i + 1)), -1e-12 * scale)
+        << "sigma = " << s.sigma.transpose();
+  }
+  // The sign of the last singular value is the sign of det F (when det F is not round-off).
+  const double det = F.determinant();
+  if (std::abs(det) > 1e-10 * std::pow(scale, dim)) {
+    EXPECT_EQ(s.sigma(dim - 1) < 0, det < 0) << "sigma = " << s.sigma.transpose() << ", det " << det;
+  }
+  // Magnitudes are the singular values (Eigen's reference SVD).
+  Eigen::JacobiSVD<Mat<dim>> ref(F);
+  Vec<dim> mag = s.sigma.cwiseAbs();
+  EXPECT_LE((mag - ref.singularValues()).norm(), 1e-12 * scale)
+      << "sigma = " << s.sigma.transpose() << "\nreference = " << ref.singularValues().transpose();
+}
+
+TYPED_TEST(Dim, SvdRandom) {
+  constexpr int d = TypeParam::value;
+  std::mt19937 rng(10 + d);
+  for (int trial = 0; trial < 500; ++trial) {
+    for (double scale : {1e-3, 1.0, 1e3}) {
+      Mat<d> F = random_matrix<d>(rng, scale);
+      check_svd<d>(F, "random");
+      F.row(0) *= -1;  // flips the sign of det
+      check_svd<d>(F, "random, row flipped");
+    }
+  }
+}
+
+TYPED_TEST(Dim, SvdNegativeDeterminantPutsSignOnSmallest) {
+  constexpr int d = TypeParam::value;
+  std::mt19937 rng(20 + d);
+  for (int trial = 0; trial < 200; ++trial) {
+    Vec<d> sigma;
+    if constexpr (d == 2) sigma << 2.0, -0.5;
+    else sigma << 3.0, 1.5, -0.25;
+    const Mat<d> F = from_singular<d>(rng, sigma);
+    check_svd<d>(F, "prescribed negative det");
+    const firn::SVD<d> s = firn::svd_rotations<d>(F);
+    // Well separated: the values themselves are determined, sign included.
+    EXPECT_LT((s.sigma - sigma).norm(), 1e-12 * sigma.norm()) << s.sigma.transpose();
+  }
+  // A reflection: singular values 1, ..., 1, -1.
+  Mat<d> Refl = Mat<d>::Identity();
+  Refl(0, 0) = -1;
+  check_svd<d>(Refl, "reflection");
+  EXPECT_NEAR(firn::svd_rotations<d>(Refl).sigma(d - 1), -1.0, 1e-15);
+}
+
+TYPED_TEST(Dim, SvdRankDeficient) {
+  constexpr int d = TypeParam::value;
+  std::mt19937 rng(30 + d);
+  check_svd<d>(Mat<d>::Zero(), "zero");
+  for (int trial = 0; trial < 200; ++trial) {
+    // Rank 1: outer product.
+    const Vec<d> a = random_matrix<d>(rng, 1.0).col(0), b = random_matrix<d>(rng, 1.0).col(0);
+    check_svd<d>(a * b.transpose(), "rank 1");
+    // Rank d - 1 by construction, with and without a reflection.
+    Vec<d> sigma = Vec<d>::Zero();
+    for (int i = 0; i + 1 < d; ++i) sigma(i) = 2.0 - i * 0.5;
+    check_svd<d>(from_singular<d>(rng, sigma), "rank d-1");
+    Mat<d> F = random_matrix<d>(rng, 1.0);
+    F.col(d - 1) = F.col(0) * 0.5;  // exact linear dependence (times 0.5 is exact)
+    check_svd<d>(F, "dependent columns");
+    const firn::SVD<d> s = firn::svd_rotations<d>(F);
+    EXPECT_LT(std::abs(s.sigma(d - 1)), 1e-12 * F.norm());
+  }
+}
+
+TYPED_TEST(Dim, SvdRepeatedSingularValues) {
+  constexpr int d = TypeParam::value;
+  std::mt19937 rng(40 + d);
+  check_svd<d>(Mat<d>::Identity(), "identity");
+  check_svd<d>(-Mat<d>::Identity(), "minus identity");
+  for (int trial = 0; trial < 200; ++trial) {
+    // Scaled rotation: all singular values equal.
+    check_svd<d>(1.7 * random_rotation<d>(rng), "scaled rotation");
+    Vec<d> sigma;
+    if constexpr (d == 2) {
+      sigma << 1.3, -1.3;  // equal magnitudes, negative det
+      check_svd<d>(from_singular<d>(rng, sigma), "2-D +-s");
+    } else {
+      sigma << 2.0, 2.0, 0.5;
+      check_svd<d>(from_singular<d>(rng, sigma), "2,2,0.5");
+      sigma << 2.0, 0.5, 0.5;
+      check_svd<d>(from_singular<d>(rng, sigma), "2,0.5,0.5");
+      sigma << 1.0, 1.0, -1.0;
+      check_svd<d>(from_singular<d>(rng, sigma), "1,1,-1");
+      sigma << 1.0, 0.0, 0.0;
+      check_svd<d>(from_singular<d>(rng, sigma), "1,0,0");
+    }
+    // Nearly repeated (relative gap 1e-10).
+    sigma.setConstant(1.0);
+    sigma(0) += 1e-10;
+    check_svd<d>(from_singular<d>(rng, sigma), "nearly repeated");
+  }
+}
+
+// ==========================================================================================
+// Snow
+// ------------------------------------------------------------------------------------------
+constexpr double kSnowE = 1.4e5, kSnowNu = 0.2, kThetaC = 2.5e-2, kThetaS = 7.5e-3, kXi = 10,
+                 kSnowRho = 400;
+
+template <int d>
+Snow<d> make_snow(double max_hardening = std::numeric_limits<double>::infinity()) {
+  return Snow<d>::from_youngs(kSnowE, kSnowNu, kThetaC, kThetaS, kXi, kSnowRho, max_hardening);
+}
+
+TEST(SnowParameters, FromYoungsAndWaveSpeed) {
+  const Snow<3> m = make_snow<3>();
+  // mu0 = 1.4e5 / 2.4, lambda0 = 1.4e5 * 0.2 / (1.2 * 0.6).
+  EXPECT_NEAR(m.mu0, 1.4e5 / 2.4, 1e-9);
+  EXPECT_NEAR(m.lambda0, 2.8e4 / 0.72, 1e-9);
+  EXPECT_EQ(m.theta_c, kThetaC);
+  EXPECT_EQ(m.theta_s, kThetaS);
+  EXPECT_EQ(m.xi, kXi);
+  EXPECT_EQ(m.density, kSnowRho);
+  EXPECT_EQ(Snow<3>::initial_plastic, 1.0);
+  const double c1 = std::sqrt((m.lambda0 + 2 * m.mu0) / kSnowRho);
+  EXPECT_NEAR(m.wave_speed(), c1, 1e-12 * c1);  // uncapped: unhardened speed
+  EXPECT_NEAR(make_snow<3>(4.0).wave_speed(), 2 * c1, 1e-12 * c1);  // capped: sqrt(4) times
+}
+
+// After project every singular value of F_E lies in [1 - theta_c, 1 + theta_s]; the total volume
+// det(F_E) J_P is unchanged and the rotation U V^T of F_E is kept. Trials: F = I + 0.1 random,
+// so singular values spread over ~[0.8, 1.2], most outside the narrow snow bounds.
+// Rounding: SVD and reconstruction ~1e-15 (see check_svd); 1e-12 leaves a 1000x margin while a
+// missing clamp exceeds the bounds by up to ~0.2 and a wrong J_P update changes the volume by
+// up to ~20%.
+TYPED_TEST(Dim, SnowProjectClampsAndKeepsVolume) {
+  constexpr int d = TypeParam::value;
+  const Snow<d> m = make_snow<d>();
+  std::mt19937 rng(50 + d);
+  std::uniform_real_distribution<double> u(0.8, 1.2);
+  int clamped = 0;
+  for (int trial = 0; trial < 500; ++trial) {
+    const Mat<d> F_trial = random_F<d>(rng, 0.1);
+    const double Jp_old = u(rng);
+    Mat<d> F = F_trial;
+    double Jp = Jp_old;
+    m.project(F, Jp);
+    const firn::SVD<d> s = firn::svd_rotations<d>(F);
+    for (int i = 0; i < d; ++i) {
+      EXPECT_GE(s.sigma(i), 1 - kThetaC - 1e-12) << "sigma = " << s.sigma.transpose();
+      EXPECT_LE(s.sigma(i), 1 + kThetaS + 1e-12) << "sigma = " << s.sigma.transpose();
+    }
+    const double vol_old = F_trial.determinant() * Jp_old, vol_new = F.determinant() * Jp;
+    EXPECT_NEAR(vol_new, vol_old, 1e-12 * vol_old) << "F_trial =\n" << F_trial;
+    EXPECT_LT((firn::polar_rotation<d>(F) - firn::polar_rotation<d>(F_trial)).norm(), 1e-12);
+    clamped += (F != F_trial);
+  }
+  EXPECT_GT(clamped, 400);  // the test exercised the clamp
+}
+
+// A trial F_E whose singular values are inside the bounds is elastic: F_E and J_P unchanged,
+// bitwise (project returns before touching them).
+TYPED_TEST(Dim, SnowInsideBoundsUnchanged) {
+  constexpr int d = TypeParam::value;
+  const Snow<d> m = make_snow<d>();
+  std::mt19937 rng(60 + d);
+  std::uniform_real_distribution<double> u(1 - 0.9 * kThetaC, 1 + 0.9 * kThetaS);
+  for (int trial = 0; trial < 200; ++trial) {
+    Vec<d> sigma;
+    for (int i = 0; i < d; ++i) sigma(i) = u(rng);
+    const Mat<d> F0 = from_singular<d>(rng, sigma);
+    Mat<d> F = F0;
+    double Jp = 0.93;
+    m.project(F, Jp);
+    EXPECT_TRUE(F == F0) << "F0 =\n" << F0 << "\nF =\n" << F;
+    EXPECT_EQ(Jp, 0.93);
+  }
+  Mat<d> F = Mat<d>::Identity();
+  double Jp = 1.0;
+  m.project(F, Jp);
+  EXPECT_TRUE(F == Mat<d>::Identity());
+  EXPECT_EQ(Jp, 1.0);
+}
+
+// Hardening: kirchhoff and energy at J_P equal fixed-corotated with mu0, lambda0 times
+// exp(xi (1 - J_P)); with the cap, times min(that, max_hardening). Same formula evaluated with
+// scaled parameters, so agreement to rounding: 1e-12 relative to the stress.
+TYPED_TEST(Dim, SnowHardeningFactor) {
+  constexpr int d = TypeParam::value;
+  const Snow<d> m = make_snow<d>();
+  const Snow<d> capped = make_snow<d>(2.0);
+  std::mt19937 rng(70 + d);
+  const Mat<d> Z = Mat<d>::Zero();
+  for (double Jp : {1.0, 0.9, 1.05, 0.5}) {
+    const double h = std::exp(kXi * (1 - Jp));
+    EXPECT_NEAR(m.hardening_factor(Jp), h, 1e-15 * h);
+    const double hc = std::min(h, 2.0);
+    EXPECT_EQ(capped.hardening_factor(Jp), hc);
+    const FixedCorotated<d> fc{m.mu0 * h, m.lambda0 * h, kSnowRho};
+    const FixedCorotated<d> fcc{m.mu0 * hc, m.lambda0 * hc, kSnowRho};
+    for (int trial = 0; trial < 20; ++trial) {
+      const Mat<d> F = random_F<d>(rng, 0.2);
+      const Mat<d> tau = fc.kirchhoff(F, Z, 0), tauc = fcc.kirchhoff(F, Z, 0);
+      EXPECT_LT((m.kirchhoff(F, Z, Jp) - tau).norm(), 1e-12 * tau.norm()) << "J_P " << Jp;
+      EXPECT_LT((capped.kirchhoff(F, Z, Jp) - tauc).norm(), 1e-12 * tauc.norm()) << "J_P " << Jp;
+      EXPECT_NEAR(m.energy(F, Jp), fc.energy(F, 0), 1e-12 * fc.energy(F, 0));
+    }
+  }
+  // J_P = 0.9: factor e^1; J_P = 0.5: e^5 = 148 uncapped, 2 capped.
+  EXPECT_NEAR(m.hardening_factor(0.9), std::exp(1.0), 1e-15 * std::exp(1.0));
+  EXPECT_EQ(capped.hardening_factor(0.5), 2.0);
+}
+
+// Elastic part: P = dpsi/dF by central differences at fixed J_P (same error budget as
+// materials_test: h = 1e-6, truncation and rounding both <~1e-5 Pa against |P| ~ 1e3..1e5 Pa,
+// tolerance 1e-6 relative). Zero stress and energy at F = I for any J_P.
+TYPED_TEST(Dim, SnowStressIsEnergyGradient) {
+  constexpr int d = TypeParam::value;
+  const Snow<d> m = make_snow<d>();
+  std::mt19937 rng(80 + d);
+  const double h = 1e-6;
+  for (int trial = 0; trial < 50; ++trial) {
+    const Mat<d> F = random_F<d>(rng, 0.2);
+    const double Jp = 0.9 + 0.002 * trial;
+    const Mat<d> P = firn::first_piola(m, F, Jp);
+    Mat<d> P_fd;
+    for (int i = 0; i < d; ++i)
+      for (int j = 0; j < d; ++j) {
+        Mat<d> Fp = F, Fm = F;
+        Fp(i, j) += h;
+        Fm(i, j) -= h;
+        P_fd(i, j) = (m.energy(Fp, Jp) - m.energy(Fm, Jp)) / (2 * h);
+      }
+    EXPECT_LT((P - P_fd).norm(), 1e-6 * P.norm()) << "F =\n" << F << "\nP =\n" << P << "\nP_fd =\n" << P_fd;
+  }
+  const Mat<d> I = Mat<d>::Identity();
+  for (double Jp : {1.0, 0.8}) {
+    const double scale = m.hardening_factor(Jp) * (m.lambda0 + 2 * m.mu0);
+    EXPECT_LT(m.kirchhoff(I, Mat<d>::Zero(), Jp).norm(), 1e-12 * scale);
+    EXPECT_NEAR(m.energy(I, Jp), 0.0, 1e-12 * scale);
+  }
+}
+
+// Model-level uniaxial compression: total F = diag(1 - s, 1, ...) driven quasi-statically in
+// 1000 increments to s = 0.1 (F_trial = diag(ratio, 1, ..) F_E, then project). Closed form:
+//   a = max(1 - s, 1 - theta_c)   (elastic until the clamp, then held at the clamp),
+//   J_P = (1 - s) / a,  h = exp(xi (1 - J_P)),
+//   tau_xx = h (2 mu0 + lambda0) (a - 1) a,  tau_yy = h lambda0 (a - 1) a.
+// The recorded curve must match at every point to 1e-10 relative: F_E is a product of <= 1000
+// ratios (drift <~1e-13 absolute, <~1e-11 relative to a - 1), the clamp is exact. Getting the
+// J_P update, the hardening exponent or the clamp wrong is an O(1%..100%) error.
+TYPED_TEST(Dim, SnowUniaxialCompressionFollowsClosedForm) {
+  constexpr int d = TypeParam::value;
+  const Snow<d> m = make_snow<d>();
+  const int n = 1000;
+  const double s_max = 0.1, lo = 1 - kThetaC;
+  Mat<d> F_E = Mat<d>::Identity();
+  double Jp = 1.0, prev_tau = 0.0;
+  int plastic_steps = 0;
+  for (int k = 1; k <= n; ++k) {
+    const double s = s_max * k / n, s_prev = s_max * (k - 1) / n;
+    Mat<d> inc = Mat<d>::Identity();
+    inc(0, 0) = (1 - s) / (1 - s_prev);
+    F_E = inc * F_E;
+    m.project(F_E, Jp);
+    const Mat<d> tau = m.kirchhoff(F_E, Mat<d>::Zero(), Jp);
+
+    const double a = std::max(1 - s, lo);
+    const double Jp_exact = (1 - s) / a;
+    const double h = std::exp(kXi * (1 - Jp_exact));
+    const double txx = h * (2 * m.mu0 + m.lambda0) * (a - 1) * a;
+    const double tyy = h * m.lambda0 * (a - 1) * a;
+    EXPECT_NEAR(Jp, Jp_exact, 1e-12) << "s = " << s;
+    EXPECT_NEAR(tau(0, 0), txx, 1e-10 * std::abs(txx)) << "s = " << s;
+    for (int i = 1; i < d; ++i) EXPECT_NEAR(tau(i, i), tyy, 1e-10 * std::abs(tyy)) << "s = " << s;
+    // Off-diagonal: rounding only.
+    Mat<d> off = tau;
+    off.diagonal().setZero();
+    EXPECT_LT(off.norm(), 1e-10 * std::abs(txx));
+    // Compression stress keeps growing (in magnitude): elastic, then by hardening.
+    EXPECT_LT(tau(0, 0), prev_tau) << "s = " << s;
+    prev_tau = tau(0, 0);
+    plastic_steps += (Jp < 1);
+  }
+  // Plastic from s > theta_c = 0.025 (step 250) on; step 250 itself sits on the clamp and may
+  // round either way.
+  EXPECT_GE(plastic_steps, n - 250);
+  EXPECT_LE(plastic_steps, n - 249);
+  // At s = 0.1: J_P = 0.9 / 0.975, h = exp(10 (1 - 0.923077)) = 2.158: the hardening shows.
+  EXPECT_NEAR(m.hardening_factor(Jp), std::exp(kXi * (1 - 0.9 / 0.975)), 1e-9);
+}
+
+// ==========================================================================================
+// Drucker-Prager
+// ------------------------------------------------------------------------------------------
+constexpr double kSandE = 3.537e5, kSandNu = 0.3, kSandRho = 2200;
+
+template <int d>
+DruckerPrager<d> make_sand(double cohesion = 0, double phi_deg = 30) {
+  const firn::Lame l = firn::lame_parameters(kSandE, kSandNu);
+  return DruckerPrager<d>{l.mu, l.lambda, phi_deg * kPi / 180, cohesion, kSandRho};
+}
+
+template <int d>
+Vec<d> hencky(const Mat<d>& F) {
+  return firn::svd_rotations<d>(F).sigma.array().log();
+}
+
+TEST(DruckerPragerParameters, AlphaAndHardening) {
+  // alpha(30 deg) = sqrt(2/3) * 2 * 0.5 / 2.5 = 0.4 sqrt(2/3) = 0.326599.
+  EXPECT_NEAR(DruckerPrager<3>::alpha_of(kPi / 6), 0.4 * std::sqrt(2.0 / 3.0), 1e-15);
+  DruckerPrager<3> m = make_sand<3>();
+  EXPECT_EQ(m.friction(0.0), m.friction_angle);
+  EXPECT_EQ(m.friction(5.0), m.friction_angle);
+  m.hardening = true;  // Klar: phi = 35 + (9 q - 10) exp(-0.2 q) deg; 25 deg at q = 0.
+  EXPECT_NEAR(m.friction(0.0), 25 * kPi / 180, 1e-15);
+  EXPECT_NEAR(m.friction(1.0), (35 - std::exp(-0.2)) * kPi / 180, 1e-15);
+  EXPECT_EQ(DruckerPrager<3>::initial_plastic, 1.0);
+  EXPECT_EQ(m.accumulated_strain(DruckerPrager<3>::initial_plastic), 0.0);
+}
+
+// Trial states: F = I + 0.05 random (Hencky strains ~ +-0.05 in all directions, in tension,
+// shear and compression). After project, delta_gamma(eps_new) <= 1e-12 (strain units: the
+// log/exp/SVD round trip is ~1e-15, while an unprojected state has delta_gamma ~ 1e-2), the
+// rotation U V^T of F is kept, q does not decrease, and projecting again changes nothing
+// beyond rounding (1e-13 on F of size 1, 1e-13 on q).
+TYPED_TEST(Dim, DruckerPragerProjectAdmissibleAndIdempotent) {
+  constexpr int d = TypeParam::value;
+  for (double c : {0.0, 100.0}) {
+    SCOPED_TRACE(c);
+    for (bool hard : {false, true}) {
+      DruckerPrager<d> m = make_sand<d>(c);
+      m.hardening = hard;
+      std::mt19937 rng(90 + d);
+      int tip = 0, cone = 0, elastic = 0;
+      for (int trial = 0; trial < 500; ++trial) {
+        const Mat<d> F_trial = random_F<d>(rng, 0.05);
+        const double plastic0 = 1.0 + 0.01 * (trial % 7);
+        Mat<d> F = F_trial;
+        double plastic = plastic0;
+        m.project(F, plastic);
+        const double phi = m.friction(plastic0 - 1);  // the angle the mapping used
+        EXPECT_LE(m.yield_strain(hencky<d>(F), phi), 1e-12) << "F_trial =\n" << F_trial;
+        EXPECT_GE(plastic, plastic0);
+        EXPECT_LT((firn::polar_rotation<d>(F) - firn::polar_rotation<d>(F_trial)).norm(), 1e-12);
+        if (F == F_trial) ++elastic;
+        else if (hencky<d>(F).sum() > hencky<d>(F_trial).sum() - 1e-12 &&
+                 hencky<d>(F).sum() < hencky<d>(F_trial).sum() + 1e-12) ++cone;  // volume kept
+        else ++tip;
+        if (!hard) {  // with hardening, phi moves with q, so a second pass may project again
+          Mat<d> F2 = F;
+          double plastic2 = plastic;
+          m.project(F2, plastic2);
+          EXPECT_LT((F2 - F).norm(), 1e-13);
+          EXPECT_NEAR(plastic2, plastic, 1e-13);
+        }
+      }
+      // All three branches were exercised.
+      EXPECT_GT(tip, 20);
+      EXPECT_GT(cone, 20);
+      EXPECT_GT(elastic, 20);
+    }
+  }
+}
+
+// Elastic states, compressive strain with a small deviatoric part well inside the cone
+// (|eps_hat| = 1e-5 against alpha (d lambda + 2 mu)/(2 mu) |tr eps| ~ 1e-3): untouched, bitwise.
+TYPED_TEST(Dim, DruckerPragerElasticStatesUntouched) {
+  constexpr int d = TypeParam::value;
+  const DruckerPrager<d> m = make_sand<d>();
+  std::mt19937 rng(100 + d);
+  for (int trial = 0; trial < 200; ++trial) {
+    Vec<d> eps = Vec<d>::Constant(-1e-3);
+    eps += random_matrix<d>(rng, 1e-5).col(0);
+    const Mat<d> F0 = from_singular<d>(rng, Vec<d>(eps.array().exp()));
+    ASSERT_LT(m.yield_strain(hencky<d>(F0), m.friction_angle), -1e-4);
+    Mat<d> F = F0;
+    double plastic = 1.0;
+    m.project(F, plastic);
+    EXPECT_TRUE(F == F0) << "F0 =\n" << F0 << "\nF =\n" << F;
+    EXPECT_EQ(plastic, 1.0);
+  }
+}
+
+// Pure tension (all sigma > 1): projected to the tip. Without cohesion sigma = exp(0) = 1
+// exactly, so F = U V^T (a rotation, to SVD rounding 1e-14) and tau = 0 (rounding of the SVD
+// of a rotation, ~1e-15 modulus; tolerance 1e-12 modulus); q grows by |eps|. With cohesion c,
+// the tip is hydrostatic stress c cot(phi) in every principal direction (1e-9 relative:
+// exp/log of a ~1e-3 strain with ~1e-16 rounding).
+TYPED_TEST(Dim, DruckerPragerTensionGoesToTip) {
+  constexpr int d = TypeParam::value;
+  std::mt19937 rng(110 + d);
+  std::uniform_real_distribution<double> u(1.001, 1.1);
+  const DruckerPrager<d> m = make_sand<d>();
+  const DruckerPrager<d> mc = make_sand<d>(100.0);
+  const double modulus = m.lambda + 2 * m.mu;
+  for (int trial = 0; trial < 200; ++trial) {
+    Vec<d> sigma;
+    for (int i = 0; i < d; ++i) sigma(i) = u(rng);
+    const Mat<d> F0 = from_singular<d>(rng, sigma);
+    Mat<d> F = F0;
+    double plastic = 1.0;
+    m.project(F, plastic);
+    EXPECT_LT((F.transpose() * F - Mat<d>::Identity()).norm(), 1e-14) << "F =\n" << F;
+    EXPECT_LT(m.kirchhoff(F, Mat<d>::Zero(), plastic).norm(), 1e-12 * modulus);
+    EXPECT_NEAR(plastic - 1.0, Vec<d>(sigma.array().log()).norm(), 1e-14);
+
+    Mat<d> Fc = F0;
+    double pc = 1.0;
+    mc.project(Fc, pc);
+    const Mat<d> tau = mc.kirchhoff(Fc, Mat<d>::Zero(), pc);
+    const double s_tip = 100.0 / std::tan(mc.friction_angle);  // 173.2 Pa
+    EXPECT_LT((tau - s_tip * Mat<d>::Identity()).norm(), 1e-9 * s_tip) << "tau =\n" << tau;
+    EXPECT_GT(pc, 1.0);
+  }
+}
+
+// Hyperelasticity: P = dpsi/dF for psi = mu |eps|^2 + lambda/2 tr(eps)^2 (so tau = P F^T is the
+// Kirchhoff stress of that energy), central differences as for snow (tolerance 1e-6 relative,
+// see SnowStressIsEnergyGradient); zero stress at F = I.
+TYPED_TEST(Dim, DruckerPragerStressIsEnergyGradient) {
+  constexpr int d = TypeParam::value;
+  const DruckerPrager<d> m = make_sand<d>();
+  std::mt19937 rng(120 + d);
+  const double h = 1e-6;
+  for (int trial = 0; trial < 50; ++trial) {
+    const Mat<d> F = random_F<d>(rng, 0.2);
+    const Mat<d> P = firn::first_piola(m, F, 1.0);
+    Mat<d> P_fd;
+    for (int i = 0; i < d; ++i)
+      for (int j = 0; j < d; ++j) {
+        Mat<d> Fp = F, Fm = F;
+        Fp(i, j) += h;
+        Fm(i, j) -= h;
+        P_fd(i, j) = (m.energy(Fp, 1.0) - m.energy(Fm, 1.0)) / (2 * h);
+      }
+    EXPECT_LT((P - P_fd).norm(), 1e-6 * P.norm()) << "F =\n" << F << "\nP =\n" << P << "\nP_fd =\n" << P_fd;
+  }
+  const double modulus = m.lambda + 2 * m.mu;
+  EXPECT_LT(m.kirchhoff(Mat<d>::Identity(), Mat<d>::Zero(), 1.0).norm(), 1e-12 * modulus);
+  EXPECT_EQ(m.energy(Mat<d>::Identity(), 1.0), 0.0);
+}
+
+// Frame indifference: tau(Q F) = Q tau(F) Q^T, psi(Q F) = psi(F), project(Q F) = Q project(F)
+// with the same q. Rounding of the SVD route ~1e-14 relative; tolerances 1e-11 (stress,
+// relative to the modulus) and 1e-12 (F, q).
+TYPED_TEST(Dim, DruckerPragerFrameIndifference) {
+  constexpr int d = TypeParam::value;
+  const DruckerPrager<d> m = make_sand<d>(100.0);
+  const double modulus = m.lambda + 2 * m.mu;
+  std::mt19937 rng(130 + d);
+  const Mat<d> Z = Mat<d>::Zero();
+  for (int trial = 0; trial < 100; ++trial) {
+    const Mat<d> F = random_F<d>(rng, 0.1);
+    const Mat<d> Q = random_rotation<d>(rng);
+    const Mat<d> tau = m.kirchhoff(F, Z, 1.0);
+    EXPECT_LT((m.kirchhoff(Q * F, Z, 1.0) - Q * tau * Q.transpose()).norm(), 1e-11 * modulus);
+    EXPECT_LT((tau - tau.transpose()).norm(), 1e-11 * modulus);
+    EXPECT_NEAR(m.energy(Q * F, 1.0), m.energy(F, 1.0), 1e-11 * modulus);
+    Mat<d> F1 = F, F2 = Q * F;
+    double p1 = 1.0, p2 = 1.0;
+    m.project(F1, p1);
+    m.project(F2, p2);
+    EXPECT_LT((F2 - Q * F1).norm(), 1e-12) << "F =\n" << F;
+    EXPECT_NEAR(p2, p1, 1e-12);
+  }
+}
+
+// The friction angle. A shear projection keeps tr(eps) (non-associative flow) and ends on the
+// cone delta_gamma = 0, i.e. (derivation: dev s = 2 mu eps_hat, tr s = (d lambda + 2 mu) tr eps
+// in f(s) = |dev s| + alpha tr s - k_c = 0, divided by 2 mu)
+//   |eps_hat| = alpha (d lambda + 2 mu) / (2 mu) (-tr eps) + k_c / (2 mu),
+// and eps_hat keeps its direction. In 3-D, on a triaxial compression state
+// (s_1 = s_2 > s_3, eps = diag(e, e, e3)) the stresses satisfy Mohr-Coulomb with phi, c:
+//   s_1 - s_3 = -(s_1 + s_3) sin(phi) + 2 c cos(phi)
+// (|dev s| = sqrt(2/3)(s_1 - s_3), tr s = 2 s_1 + s_3 in f = 0 with the alpha, k_c above),
+// which is what "triaxial compression calibration" means. Tolerances: rounding of log/exp/SVD
+// ~1e-15 in strain (1e-12 used) and ~1e-12 Pa in stresses of ~1e3 Pa (1e-10 relative used).
+TYPED_TEST(Dim, DruckerPragerConeRelation) {
+  constexpr int d = TypeParam::value;
+  std::mt19937 rng(140 + d);
+  for (double c : {0.0, 100.0}) {
+    SCOPED_TRACE(c);
+    for (double phi_deg : {20.0, 30.0, 40.0}) {
+      const DruckerPrager<d> m = make_sand<d>(c, phi_deg);
+      const double phi = m.friction_angle, alpha = DruckerPrager<d>::alpha_of(phi);
+      const double k = alpha * (d * m.lambda + 2 * m.mu) / (2 * m.mu);
+      const double kc = std::sqrt(2.0 / 3.0) * 2 * d * c * std::cos(phi) / (3 - std::sin(phi)) / (2 * m.mu);
+      for (int trial = 0; trial < 100; ++trial) {
+        // Compression -1e-2 plus a shear of ~3e-2: outside the cone, not beyond the tip.
+        Vec<d> eps = random_matrix<d>(rng, 3e-2).col(0);
+        eps.array() -= eps.sum() / d + 1e-2;  // tr eps = -d 1e-2 (to rounding)
+        const Vec<d> hat0 = eps.array() - eps.sum() / d;
+        if (hat0.norm() + k * eps.sum() - kc <= 1e-4) continue;  // not clearly plastic
+        Mat<d> F = from_singular<d>(rng, Vec<d>(eps.array().exp()));
+        double plastic = 1.0;
+        m.project(F, plastic);
+        const Vec<d> e = hencky<d>(F);
+        const Vec<d> hat = e.array() - e.sum() / d;
+        EXPECT_NEAR(e.sum(), eps.sum(), 1e-12);
+        EXPECT_NEAR(hat.norm(), k * (-e.sum()) + kc, 1e-12);
+        // Direction kept: eps_hat_new parallel to eps_hat_trial (up to the SVD's ordering, so
+        // compare sorted vectors, which the SVD of from_singular's F also returns sorted).
+        Vec<d> dir0 = hat0 / hat0.norm();
+        std::sort(dir0.data(), dir0.data() + d, std::greater<double>());
+        EXPECT_LT((hat / hat.norm() - dir0).norm(), 1e-9);
+        EXPECT_NEAR(plastic - 1.0, hat0.norm() - hat.norm(), 1e-12);  // delta_q = delta_gamma
+      }
+      if constexpr (d == 3) {
+        Vec<3> eps(0.01, 0.01, -0.05);  // triaxial compression (tr < 0), outside the cone
+        Mat<3> F = Vec<3>(eps.array().exp()).asDiagonal();
+        double plastic = 1.0;
+        m.project(F, plastic);
+        ASSERT_GT(plastic, 1.0);
+        const firn::SVD<3> s = firn::svd_rotations<3>(F);
+        const Vec<3> sp = m.principal_kirchhoff(Vec<3>(s.sigma.array().log()));
+        const double s1 = sp(0), s3 = sp(2);  // sigma sorted descending: s_1 = s_2 > s_3
+        EXPECT_NEAR(sp(1), s1, 1e-10 * std::abs(s3));
+        EXPECT_NEAR(s1 - s3, -(s1 + s3) * std::sin(phi) + 2 * c * std::cos(phi), 1e-10 * std::abs(s3))
+            << "phi = " << phi_deg << ", s = " << sp.transpose();
+      }
+    }
+  }
+}
+
+}  // namespace
