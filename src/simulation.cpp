@@ -91,7 +91,7 @@ Simulation<dim>::Simulation(MPI_Comm comm, const Scene& scene) : comm_(comm), sc
     upper_[d] = scene.domain.upper[d];
   }
   grid_ = std::make_unique<Grid<dim>>(comm, scene.domain, Kernel::ghost_width, grid_dof(dim, transfer_.scheme));
-  boundaries_ = std::make_unique<Boundaries<dim>>(scene.domain, *grid_);
+  boundaries_ = std::make_unique<Boundaries<dim>>(scene.domain, *grid_, scene.colliders);
   migrator_ = std::make_unique<Migrator<dim>>(comm, grid_->neighbours());
   create_particles();
   sort_particles();
@@ -220,7 +220,7 @@ void Simulation<dim>::step(double dt) {
   }
   {
     Phase phase(ev.boundaries);
-    boundaries_->apply(*grid_, owned);
+    boundaries_->apply(*grid_, owned, time_);  // moving colliders where they are at the step's start
   }
   const double* local;
   {
@@ -400,7 +400,7 @@ void Simulation<dim>::run(Output* out) {
       if (out && O.diagnostics_interval > 0 && steps_ % O.diagnostics_interval != 0)
         out->append_diagnostics(diagnostics_row(dt));
       char text[160];
-      std::snprintf(text, sizeof text, "stopped by a signal at step %ld, time %.6g s of %.6g s; the last frame is %d",
+      std::snprintf(text, sizeof text, "stopped by a signal at step %ld, time %.9g s of %.9g s; the last frame is %d",
                     steps_, time_, T.end, frame - 1);
       throw Interrupted(text);
     }

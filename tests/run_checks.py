@@ -162,7 +162,7 @@ def check_signal(args, work):
     if c.returncode != 0 or len(frames) != int(m.group(3)) + 1:
         fail("the output after SIGTERM is incomplete: " + c.stdout + c.stderr)
     last = firn_frames.load_frame(frames[-1].path)
-    if last["step"] != int(m.group(1)) or abs(last["time"] - float(m.group(2))) > 1e-6 * float(m.group(2)):
+    if last["step"] != int(m.group(1)) or abs(last["time"] - float(m.group(2))) > 1e-8 * float(m.group(2)):
         fail(f"the last frame (step {last['step']}, t {last['time']}) is not the stopping step")
     print("PASS signal:", m.group(0))
 
