@@ -53,6 +53,8 @@ const char* to_string(MaterialModel m) {
     case MaterialModel::neo_hookean: return "neo_hookean";
     case MaterialModel::fixed_corotated: return "fixed_corotated";
     case MaterialModel::fluid: return "fluid";
+    case MaterialModel::snow: return "snow";
+    case MaterialModel::drucker_prager: return "drucker_prager";
   }
   return "?";
 }
@@ -62,6 +64,16 @@ const char* to_string(Shape s) {
     case Shape::box: return "box";
     case Shape::sphere: return "sphere";
     case Shape::cylinder: return "cylinder";
+  }
+  return "?";
+}
+
+const char* to_string(ColliderShape s) {
+  switch (s) {
+    case ColliderShape::plane: return "plane";
+    case ColliderShape::sphere: return "sphere";
+    case ColliderShape::box: return "box";
+    case ColliderShape::cylinder: return "cylinder";
   }
   return "?";
 }
@@ -585,22 +597,50 @@ MaterialSpec read_material(const Checker& c, const std::string& name, const toml
   MaterialSpec m;
   m.name = name;
   m.model = c.choice(t, "model", p,
-                     {MaterialModel::neo_hookean, MaterialModel::fixed_corotated, MaterialModel::fluid},
+                     {MaterialModel::neo_hookean, MaterialModel::fixed_corotated, MaterialModel::fluid,
+                      MaterialModel::snow, MaterialModel::drucker_prager},
                      std::optional<MaterialModel>());
-  const bool fluid = m.model == MaterialModel::fluid;
   // Keys of another model are errors rather than ignored: a bulk_modulus on a solid is a typo or
   // a misunderstanding, and silently dropping it would run a different material than intended.
-  const Names keys = fluid ? Names{"model", "density", "bulk_modulus", "gamma", "viscosity"}
-                           : Names{"model", "density", "youngs_modulus", "poisson_ratio"};
+  Names keys{"model", "density"};
+  switch (m.model) {
+    case MaterialModel::fluid: keys.insert(keys.end(), {"bulk_modulus", "gamma", "viscosity"}); break;
+    case MaterialModel::snow:
+      keys.insert(keys.end(), {"youngs_modulus", "poisson_ratio", "critical_compression", "critical_stretch",
+                               "hardening", "max_hardening"});
+      break;
+    case MaterialModel::drucker_prager:
+      keys.insert(keys.end(), {"youngs_modulus", "poisson_ratio", "friction_angle", "cohesion", "friction_hardening",
+                               "h0", "h1", "h2", "h3"});
+      break;
+    default: keys.insert(keys.end(), {"youngs_modulus", "poisson_ratio"}); break;
+  }
   c.check_keys(t, p, keys, std::string("unknown key for model \"") + to_string(m.model) + "\"");
-  m.density = c.number(t, "density", p, 1000.0, positive());
-  if (fluid) {
+  const bool snow = m.model == MaterialModel::snow;
+  // Snow's defaults are the paper's (E0 = 1.4e5 Pa, nu = 0.2, rho = 400).
+  m.density = c.number(t, "density", p, snow ? 400.0 : 1000.0, positive());
+  if (m.model == MaterialModel::fluid) {
     m.bulk_modulus = c.number(t, "bulk_modulus", p, 2e5, positive());
     m.gamma = c.number(t, "gamma", p, 7.0, positive());
     m.viscosity = c.number(t, "viscosity", p, 0.0, non_negative());
-  } else {
-    m.youngs_modulus = c.number(t, "youngs_modulus", p, 1e5, positive());
-    m.poisson_ratio = c.number(t, "poisson_ratio", p, 0.3, Range{-1, 0.5, false, false});
+    return m;
+  }
+  m.youngs_modulus = c.number(t, "youngs_modulus", p, snow ? 1.4e5 : 1e5, positive());
+  m.poisson_ratio = c.number(t, "poisson_ratio", p, snow ? 0.2 : 0.3, Range{-1, 0.5, false, false});
+  if (snow) {
+    m.critical_compression = c.number(t, "critical_compression", p, 2.5e-2, Range{0, 1, false, false});
+    m.critical_stretch = c.number(t, "critical_stretch", p, 7.5e-3, non_negative());
+    m.hardening = c.number(t, "hardening", p, 10.0, non_negative());
+    if (t.contains("max_hardening")) m.max_hardening = c.number(t, "max_hardening", p, 1.0, Range{1, inf});
+  }
+  if (m.model == MaterialModel::drucker_prager) {
+    m.friction_angle = c.number(t, "friction_angle", p, 30.0, Range{0, 90, true, false});
+    m.cohesion = c.number(t, "cohesion", p, 0.0, non_negative());
+    m.friction_hardening = c.boolean(t, "friction_hardening", p, false);
+    m.h0 = c.number(t, "h0", p, 35.0, Range{0, 90, true, false});
+    m.h1 = c.number(t, "h1", p, 9.0, non_negative());
+    m.h2 = c.number(t, "h2", p, 0.2, non_negative());
+    m.h3 = c.number(t, "h3", p, 10.0, non_negative());
   }
   return m;
 }
@@ -742,6 +782,78 @@ std::vector<BodySpec> read_bodies(const Checker& c, const Scene& s) {
   std::vector<BodySpec> out;
   for (std::size_t i = 0; i < bodies->size(); ++i)
     out.push_back(read_body(c, *bodies->get(i)->as_table(), static_cast<int>(i), s));
+  return out;
+}
+
+ColliderSpec read_collider(const Checker& c, const toml::table& t, int index, int dim) {
+  const std::string p = "colliders." + std::to_string(index);
+  ColliderSpec k;
+  k.shape = c.choice(t, "shape", p,
+                     {ColliderShape::plane, ColliderShape::sphere, ColliderShape::box, ColliderShape::cylinder},
+                     std::optional<ColliderShape>());
+  if (k.shape == ColliderShape::cylinder && dim == 2)
+    c.fail(t.get("shape"), join(p, "shape"),
+           "\"cylinder\" is only available in 3-D (allowed in 2-D: plane, sphere, box)");
+  Names keys = {"shape", "boundary", "friction", "velocity"};
+  const Names shape_keys = k.shape == ColliderShape::plane    ? Names{"point", "normal"}
+                           : k.shape == ColliderShape::sphere ? Names{"center", "radius"}
+                           : k.shape == ColliderShape::box    ? Names{"lower", "upper"}
+                                                              : Names{"center", "radius", "axis", "height"};
+  keys.insert(keys.end(), shape_keys.begin(), shape_keys.end());
+  c.check_keys(t, p, keys, std::string("unknown key for collider shape \"") + to_string(k.shape) + "\"");
+
+  switch (k.shape) {
+    case ColliderShape::plane: {
+      k.point = c.vector(t, "point", p, dim, std::nullopt);
+      k.normal = c.vector(t, "normal", p, dim, std::nullopt);
+      double norm2 = 0;
+      for (int a = 0; a < dim; ++a) norm2 += k.normal[a] * k.normal[a];
+      const double norm = std::sqrt(norm2);
+      if (!(norm > 0) || !std::isfinite(norm))
+        c.fail(t.get("normal"), join(p, "normal"),
+               show(*t.get("normal")) + " is not a usable normal (allowed: a non-zero vector; Firn normalises it)");
+      for (int a = 0; a < dim; ++a) k.normal[a] /= norm;
+      break;
+    }
+    case ColliderShape::box:
+      k.lower = c.vector(t, "lower", p, dim, std::nullopt);
+      k.upper = c.vector(t, "upper", p, dim, std::nullopt);
+      for (int a = 0; a < dim; ++a)
+        if (!(k.upper[a] > k.lower[a]))
+          c.fail(c.blame({t.get("upper"), t.get("lower")}), join(p, "upper"),
+                 "upper " + format_number(k.upper[a]) + " is not greater than lower " +
+                     format_number(k.lower[a]) + " on axis " + axis_names[a] +
+                     " (allowed: upper > lower on every axis)");
+      break;
+    case ColliderShape::sphere:
+    case ColliderShape::cylinder:
+      k.center = c.vector(t, "center", p, dim, std::nullopt);
+      k.radius = c.number(t, "radius", p, std::nullopt, positive());
+      if (k.shape == ColliderShape::cylinder) {
+        k.axis = static_cast<int>(c.one_of(t, "axis", p, axis_names, std::size_t{2}));
+        k.height = c.number(t, "height", p, std::nullopt, positive());
+      }
+      break;
+  }
+  k.type = c.choice(t, "boundary", p, {WallType::sticky, WallType::slip, WallType::separate},
+                    std::optional<WallType>(WallType::slip));
+  k.friction = c.number(t, "friction", p, 0.0, non_negative());
+  k.velocity = c.vector(t, "velocity", p, dim, std::array<double, 3>{0, 0, 0});
+  return k;
+}
+
+/// The optional [[colliders]] array.
+std::vector<ColliderSpec> read_colliders(const Checker& c, int dim) {
+  const toml::node* n = c.lookup(c.root(), "colliders", "", false);
+  if (!n) return {};
+  const toml::array* arr = n->as_array();
+  if (!arr || (!arr->empty() && !arr->is_array_of_tables()))
+    c.fail(n, "colliders",
+           show(*n) + " is " + kind(*n) +
+               ", expected an array of tables (allowed: one [[colliders]] table per collider)");
+  std::vector<ColliderSpec> out;
+  for (std::size_t i = 0; i < arr->size(); ++i)
+    out.push_back(read_collider(c, *arr->get(i)->as_table(), static_cast<int>(i), dim));
   return out;
 }
 
@@ -903,13 +1015,14 @@ Scene parse_scene(const std::string& text, const std::string& file,
 
   const Checker c(file, doc);
   const toml::table empty;
-  c.check_keys(doc, "", {"domain", "time", "physics", "materials", "bodies", "output"});
+  c.check_keys(doc, "", {"domain", "time", "physics", "materials", "bodies", "colliders", "output"});
   s.domain = read_domain(c, *c.table(doc, "domain", "", true));
   s.time = read_time(c, *c.table(doc, "time", "", true));
   const toml::table* physics = c.table(doc, "physics", "", false);
   s.physics = read_physics(c, physics ? *physics : empty, s.domain.dim);
   s.materials = read_materials(c, file);
   s.bodies = read_bodies(c, s);
+  s.colliders = read_colliders(c, s.domain.dim);
   const toml::table* output = c.table(doc, "output", "", false);
   s.output = read_output(c, output ? *output : empty);
   return s;

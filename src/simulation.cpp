@@ -363,7 +363,30 @@ void Simulation<dim>::write_frame(Output& out, int frame) const {
       {"material", {}, T::i32, P.material.data()},  {"J", {}, T::f64, J.data()},
       {"pressure", {}, T::f64, pressure.data()},    {"stress", {d, d}, T::f64, stress.data()},
   };
-  out.write_particles(frame, steps_, time_, n, fields);
+  // Each plastic model's state, for the models the scene uses: J_P of snow, the accumulated
+  // plastic strain q of Drucker-Prager sand (neutral values on other particles).
+  std::vector<ParticleField> all = fields;
+  std::vector<double> jp, q;
+  const auto uses = [&](auto tag) {
+    for (const auto& m : materials_)
+      if (std::holds_alternative<decltype(tag)>(m)) return true;
+    return false;
+  };
+  if (uses(Snow<dim>{})) {
+    jp.resize(n);
+    for (std::size_t p = 0; p < n; ++p)
+      jp[p] = std::holds_alternative<Snow<dim>>(materials_[P.material[p]]) ? P.plastic[p] : 1.0;
+    all.push_back({"Jp", {}, T::f64, jp.data()});
+  }
+  if (uses(DruckerPrager<dim>{})) {
+    q.resize(n);
+    for (std::size_t p = 0; p < n; ++p) {
+      const auto* sand = std::get_if<DruckerPrager<dim>>(&materials_[P.material[p]]);
+      q[p] = sand ? sand->accumulated_strain(P.plastic[p]) : 0.0;
+    }
+    all.push_back({"plastic_strain", {}, T::f64, q.data()});
+  }
+  out.write_particles(frame, steps_, time_, n, all);
 }
 
 template <int dim>

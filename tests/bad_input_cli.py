@@ -56,6 +56,8 @@ FILE_CASES = {
                           "allowed: sticky, slip, separate"],
     "z_face_2d.toml": ["z_face_2d.toml:9:", "domain.faces.z_lower", "unknown key in 2-D"],
     "dt_larger_than_end.toml": ["dt_larger_than_end.toml:14:6:", "time.dt", "larger than time.end"],
+    "collider_zero_normal.toml": ["collider_zero_normal.toml:42:10:", "colliders.0.normal",
+                                  "is not a usable normal", "non-zero"],
     "empty.toml": ["empty.toml: domain: missing required key"],
 }
 

@@ -207,7 +207,7 @@ void expect_same_as_one_rank(const std::string& toml, int steps, double fixed_dt
     ASSERT_EQ(s->second.size(), p->second.size());
     // Relative to the field's scale: positions to the domain size, velocities to 1 m/s, F to 1.
     for (std::size_t k = 0; k < s->second.size(); ++k) worst = std::max(worst, std::abs(s->second[k] - p->second[k]));
-    moved = std::max(moved, std::abs(s->second[dim]));  // some velocity component is nonzero
+    for (int d = 0; d < dim; ++d) moved = std::max(moved, std::abs(s->second[dim + d]));  // something moves
   }
   int size = 1;
   MPI_Comm_size(PETSC_COMM_WORLD, &size);
@@ -234,4 +234,43 @@ TEST(Creation, CountMatchesSceneLattice) {
       EXPECT_EQ(sim.totals().particles, expected);
     }
   }
+}
+
+// The plastic models (snow's clamp and hardening, Drucker-Prager's return mapping) give the same
+// particles on N ranks as on one: a snowball hitting the floor next to a collapsing sand pile.
+TEST(Decomposition, PlasticSameAsOneRank2D) {
+  const char* plastic = R"(
+[domain]
+dim = 2
+lower = [0.0, 0.0]
+upper = [0.8, 0.4]
+cell_size = 0.02
+boundary = "separate"
+friction = 0.5
+[time]
+end = 1.0
+[physics]
+gravity = [0.0, -9.81]
+[materials.snow]
+model = "snow"
+[materials.sand]
+model = "drucker_prager"
+density = 1600.0
+youngs_modulus = 3.5e5
+friction_angle = 35.0
+[[bodies]]
+material = "snow"
+shape = "sphere"
+center = [0.25, 0.12]
+radius = 0.08
+velocity = [0.0, -3.0]
+[[bodies]]
+material = "sand"
+shape = "box"
+lower = [0.5, 0.0]
+upper = [0.66, 0.2]
+[output]
+directory = "unused"
+)";
+  expect_same_as_one_rank<2>(plastic, 100, 5e-4);
 }

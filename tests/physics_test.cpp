@@ -275,3 +275,99 @@ directory = "unused"
   if (world_rank() == 0) std::printf("bar: period %.5f s, exact 4L/c = %.5f s (%.2f %%)\n", period, T, 100 * (period / T - 1));
   EXPECT_NEAR(period, T, 0.02 * T);
 }
+
+// A block sliding down an inclined frictional plane (a `plane` collider, `separate`, Coulomb mu):
+// from rest, its centre of mass moves along the slope as s(t) = 1/2 g (sin theta - mu cos theta) t^2.
+// Bodies are axis-aligned, so the block is a parallelogram built from one-lattice-column boxes,
+// each starting half a particle spacing above the plane (it settles by less than that: a
+// negligible along-slope shift). Its sliding law does not depend on its shape (it does not tip).
+TEST(Physics, BlockSlidesDownInclinedFrictionalPlane) {
+  const double theta = M_PI / 6, mu = 0.2, g = 9.81;
+  const double dx = 0.01, spacing = dx / 2;  // particles_per_cell = 4: 2 per axis
+  const double y0 = 0.6;                      // the plane y = y0 - tan(theta) x
+  const double length = 0.10, thick = 0.05;   // along the slope, normal to it
+  auto plane_y = [&](double x) { return y0 - std::tan(theta) * x; };
+  char buf[512];
+  std::snprintf(buf, sizeof buf, R"(
+[domain]
+dim = 2
+lower = [0.0, 0.0]
+upper = [1.0, 0.7]
+cell_size = %.17g
+boundary = "slip"
+[time]
+end = 1.0
+cfl = 0.4
+[physics]
+gravity = [0.0, %.17g]
+[materials.block]
+model = "neo_hookean"
+density = 1000.0
+youngs_modulus = 1e6
+poisson_ratio = 0.3
+[[colliders]]
+shape = "plane"
+point = [0.0, %.17g]
+normal = [%.17g, %.17g]
+boundary = "separate"
+friction = %.17g
+[output]
+directory = "unused"
+)",
+                dx, -g, y0, std::sin(theta), std::cos(theta), mu);
+  std::string toml = buf;
+  // One box per lattice column x_c = (c + 1/2) spacing in [0.10, 0.10 + length cos(theta)].
+  const double xa = 0.10, xb = xa + length * std::cos(theta);
+  for (int c = int(xa / spacing); (c + 0.5) * spacing <= xb; ++c) {
+    const double xc = (c + 0.5) * spacing;
+    if (xc < xa) continue;
+    const double lo = plane_y(xc) + 0.5 * spacing / std::cos(theta), hi = lo + thick / std::cos(theta);
+    std::snprintf(buf, sizeof buf,
+                  "[[bodies]]\nmaterial = \"block\"\nshape = \"box\"\nlower = [%.17g, %.17g]\n"
+                  "upper = [%.17g, %.17g]\n",
+                  xc - 0.1 * spacing, lo, xc + 0.1 * spacing, hi);
+    toml += buf;
+  }
+  const Scene scene = test::scene_from(toml);
+  Simulation<2> sim(PETSC_COMM_WORLD, scene);
+  const auto& P = sim.particles();
+  // Centre of mass along the slope (down, s_hat) and normal to it (n_hat).
+  const double s_hat[2] = {std::cos(theta), -std::sin(theta)}, n_hat[2] = {std::sin(theta), std::cos(theta)};
+  auto com = [&](double& s, double& n) {
+    double m = 0, ms = 0, mn = 0;
+    for (std::size_t p = 0; p < P.size(); ++p) {
+      const double x = P.x[2 * p], y = P.x[2 * p + 1];
+      m += P.mass[p];
+      ms += P.mass[p] * (x * s_hat[0] + y * s_hat[1]);
+      mn += P.mass[p] * (x * n_hat[0] + y * n_hat[1]);
+    }
+    m = allsum(m);
+    s = allsum(ms) / m;
+    n = allsum(mn) / m;
+  };
+  double s0, n0;
+  com(s0, n0);
+  const double a = g * (std::sin(theta) - mu * std::cos(theta)), T = 0.35;
+  double worst = 0, s = 0, n = 0;
+  while (sim.time() < T) {
+    sim.step(std::min(sim.stable_dt(), T - sim.time()));
+    com(s, n);
+    const double t = sim.time(), exact = 0.5 * a * t * t;
+    if (t >= 0.1) worst = std::max(worst, std::abs((s - s0) / exact - 1));
+  }
+  const double exact = 0.5 * a * T * T;
+  const double count = allsum(double(P.size()));  // collective: outside the rank-0 branch
+  if (world_rank() == 0)
+    std::printf("sliding block: %zu particles, s(%.2f) = %.5f m, exact %.5f m (%.2f %%), worst for t >= 0.1 s "
+                "%.2f %%, normal settling %.2e m\n",
+                size_t(count), T, s - s0, exact, 100 * ((s - s0) / exact - 1), 100 * worst,
+                n - n0);
+  // Tolerance 2 % (the issue's): grid contact is smeared over about a cell (the block settles by
+  // ~0.4 mm, part of a cell, and only the nodes below the plane carry the friction), and it
+  // takes a few steps to reach steady sliding. Measured (dx = 1 cm, 196 particles, 1 and 2
+  // ranks): 0.13 % at t = 0.35 s, at most 0.41 % for t >= 0.1 s. With mu = 0.4 (closer to
+  // tan theta) it is 1.3 % at the end, 4.4 % at t = 0.1 s: the start-up matters more there.
+  EXPECT_NEAR(s - s0, exact, 0.02 * exact);
+  EXPECT_LT(worst, 0.02);
+  EXPECT_LT(std::abs(n - n0), dx);  // it rests on the plane: neither sinks through nor lifts off
+}

@@ -96,6 +96,11 @@ def check_output(args, work):
     tr = np.trace(last["stress"], axis1=1, axis2=2)
     if not np.allclose(last["pressure"], -tr / dim, rtol=1e-9, atol=1e-9 * np.abs(tr).max()):
         fail("pressure is not -tr(stress)/dim")
+    for name in args.expect_field:
+        if name not in last:
+            fail(f"the frame has no dataset {name}")
+    if "Jp" in last and not ((last["Jp"] > 0).all() and (last["Jp"] != 1).any()):
+        fail("Jp is not positive, or no snow particle ever yielded")
     if not (last["J"] > 0).all():
         fail("J <= 0 in the last frame")
     d = firn_frames.load_diagnostics(out)
@@ -174,6 +179,7 @@ def main():
     ap.add_argument("scene")
     ap.add_argument("workdir")
     ap.add_argument("--ranks", type=int, default=2)
+    ap.add_argument("--expect-field", action="append", default=[], help="a dataset the frames must have")
     args = ap.parse_args()
     args.scene = os.path.abspath(args.scene)
     shutil.rmtree(args.workdir, ignore_errors=True)

@@ -631,6 +631,89 @@ TEST(SceneLattice, BodyContains) {
   EXPECT_FALSE(firn::body_contains(b, 3, outside));
 }
 
+// --- [[colliders]] ---------------------------------------------------------------------------
+
+const std::string colliders_2d = R"(
+[[colliders]]
+shape = "plane"
+point = [0.0, 0.2]
+normal = [0.5, 1.0]
+boundary = "separate"
+friction = 0.3
+
+[[colliders]]
+shape = "sphere"
+center = [0.5, 0.4]
+radius = 0.05
+velocity = [0.1, -0.2]
+
+[[colliders]]
+shape = "box"
+lower = [0.6, 0.0]
+upper = [0.8, 0.1]
+boundary = "sticky"
+)";
+
+TEST(SceneColliders, ParseAndDefaults) {
+  EXPECT_TRUE(parse(example).colliders.empty());
+  EXPECT_TRUE(parse("colliders = []\n" + example).colliders.empty());
+  const firn::Scene s = parse(edit(example, "[output]", colliders_2d + "\n[output]"));
+  ASSERT_EQ(s.colliders.size(), 3u);
+  const auto& p = s.colliders[0];
+  EXPECT_EQ(p.shape, firn::ColliderShape::plane);
+  EXPECT_DOUBLE_EQ(p.point[1], 0.2);
+  EXPECT_NEAR(p.normal[0], 0.5 / std::sqrt(1.25), 1e-15);  // normalised
+  EXPECT_NEAR(p.normal[1], 1.0 / std::sqrt(1.25), 1e-15);
+  EXPECT_EQ(p.type, firn::WallType::separate);
+  EXPECT_DOUBLE_EQ(p.friction, 0.3);
+  EXPECT_EQ(p.velocity, (std::array<double, 3>{0, 0, 0}));
+  const auto& d = s.colliders[1];
+  EXPECT_EQ(d.shape, firn::ColliderShape::sphere);
+  EXPECT_DOUBLE_EQ(d.radius, 0.05);
+  EXPECT_EQ(d.type, firn::WallType::slip);  // the default
+  EXPECT_DOUBLE_EQ(d.friction, 0.0);
+  EXPECT_DOUBLE_EQ(d.velocity[1], -0.2);
+  const auto& b = s.colliders[2];
+  EXPECT_EQ(b.shape, firn::ColliderShape::box);
+  EXPECT_DOUBLE_EQ(b.upper[0], 0.8);
+  EXPECT_EQ(b.type, firn::WallType::sticky);
+  // 3-D: a cylinder.
+  const firn::Scene s3 = parse(minimal_3d +
+                               "[[colliders]]\nshape = \"cylinder\"\ncenter = [0.5, 0.5, 0.2]\nradius = 0.1\n"
+                               "height = 0.3\naxis = \"y\"\n");
+  ASSERT_EQ(s3.colliders.size(), 1u);
+  EXPECT_EQ(s3.colliders[0].axis, 1);
+  EXPECT_DOUBLE_EQ(s3.colliders[0].height, 0.3);
+}
+
+TEST(SceneErrors, BadColliders) {
+  const std::string good = edit(example, "[output]", colliders_2d + "\n[output]");
+  std::string text = edit(good, "normal = [0.5, 1.0]", "normal = [0.0, 0.0]");
+  expect_error(text, {line_of(text, "normal = [0.0, 0.0]"), "colliders.0.normal: [0.0, 0.0] is not a usable normal",
+                      "non-zero"});
+  text = edit(good, "normal = [0.5, 1.0]", "normal = [0.5, 1.0, 0.0]");
+  expect_error(text, {line_of(text, "normal = [0.5"), "colliders.0.normal", "has 3 elements, expected 2"});
+  text = edit(good, "radius = 0.05", "radius = 0.0");
+  expect_error(text, {line_of(text, "radius = 0.0"), "colliders.1.radius: 0.0 is out of range", "radius > 0"});
+  text = edit(good, "upper = [0.8, 0.1]", "upper = [0.8, 0.0]");
+  expect_error(text, {line_of(text, "upper = [0.8, 0.0]"), "colliders.2.upper", "not greater than lower", "axis y"});
+  text = edit(good, "friction = 0.3", "friction = -0.1");
+  expect_error(text, {line_of(text, "friction = -0.1"), "colliders.0.friction: -0.1 is out of range"});
+  text = edit(good, "upper = [0.8, 0.1]\nboundary = \"sticky\"", "upper = [0.8, 0.1]\nboundary = \"glue\"");
+  expect_error(text, {line_of(text, "glue"), "colliders.2.boundary", "allowed: sticky, slip, separate"});
+  text = edit(good, "shape = \"sphere\"\ncenter = [0.5, 0.4]", "shape = \"cylinder\"\ncenter = [0.5, 0.4]");
+  expect_error(text, {"colliders.1.shape: \"cylinder\" is only available in 3-D"});
+  text = edit(good, "shape = \"plane\"", "shape = \"cone\"");
+  expect_error(text, {line_of(text, "cone"), "colliders.0.shape", "allowed: plane, sphere, box, cylinder"});
+  text = edit(good, "radius = 0.05", "radius = 0.05\nnormal = [0.0, 1.0]");
+  expect_error(text, {line_of(text, "normal = [0.0, 1.0]"), "colliders.1.normal: unknown key for collider shape \"sphere\""});
+  text = edit(good, "velocity = [0.1, -0.2]", "velocity = \"fast\"");
+  expect_error(text, {line_of(text, "fast"), "colliders.1.velocity", "expected an array of 2 numbers"});
+  text = edit(good, "point = [0.0, 0.2]\n", "");
+  expect_error(text, {"colliders.0.point: missing required key"});
+  expect_error("colliders = 3\n" + example, {"scene.toml:1:13: colliders: 3 is an integer, expected an array of tables"});
+}
+
 // --- the bad-input files used by the CLI test (tests/bad_input_cli.py) ----------------------
 
 TEST(SceneBadInputFiles, EveryBadFileIsRejectedAndGoodParses) {
@@ -652,3 +735,55 @@ TEST(SceneBadInputFiles, EveryBadFileIsRejectedAndGoodParses) {
 }
 
 }  // namespace
+
+// --- plastic models -------------------------------------------------------------------------
+const char* kPlastic = R"(
+[domain]
+dim = 2
+lower = [0.0, 0.0]
+upper = [1.0, 1.0]
+cell_size = 0.1
+[time]
+end = 1
+[materials.snow]
+model = "snow"
+[materials.sand]
+model = "drucker_prager"
+friction_angle = 35.0
+cohesion = 50.0
+[[bodies]]
+material = "snow"
+shape = "box"
+lower = [0.1, 0.1]
+upper = [0.4, 0.4]
+)";
+
+TEST(ScenePlastic, SnowDefaultsAreThePapers) {
+  const firn::Scene s = parse(kPlastic);
+  const auto& snow = s.materials[0];
+  EXPECT_EQ(snow.model, firn::MaterialModel::snow);
+  EXPECT_EQ(snow.youngs_modulus, 1.4e5);
+  EXPECT_EQ(snow.poisson_ratio, 0.2);
+  EXPECT_EQ(snow.density, 400.0);
+  EXPECT_EQ(snow.critical_compression, 2.5e-2);
+  EXPECT_EQ(snow.critical_stretch, 7.5e-3);
+  EXPECT_EQ(snow.hardening, 10.0);
+  EXPECT_TRUE(std::isinf(snow.max_hardening));
+  const auto& sand = s.materials[1];
+  EXPECT_EQ(sand.model, firn::MaterialModel::drucker_prager);
+  EXPECT_EQ(sand.friction_angle, 35.0);
+  EXPECT_EQ(sand.cohesion, 50.0);
+  EXPECT_EQ(sand.youngs_modulus, 1e5);
+}
+
+TEST(ScenePlastic, BadPlasticKeys) {
+  expect_error(edit(kPlastic, "model = \"snow\"", "model = \"snow\"\nfriction_angle = 30.0"),
+               {"materials.snow.friction_angle", "unknown key for model \"snow\""});
+  expect_error(edit(kPlastic, "friction_angle = 35.0", "friction_angle = 95.0"),
+               {"materials.sand.friction_angle", "95"});
+  expect_error(edit(kPlastic, "model = \"snow\"", "model = \"snow\"\ncritical_compression = 1.5"),
+               {"materials.snow.critical_compression"});
+  expect_error(edit(kPlastic, "model = \"snow\"", "model = \"snow\"\nmax_hardening = 0.5"),
+               {"materials.snow.max_hardening"});
+  expect_error(edit(kPlastic, "cohesion = 50.0", "cohesion = -1.0"), {"materials.sand.cohesion"});
+}

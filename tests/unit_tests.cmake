@@ -3,9 +3,12 @@
 #   materials_test  NeoHookean / FixedCorotated / Fluid: zero stress at rest, P = dpsi/dF,
 #                   frame indifference, small-strain limit, Tait EOS, viscosity, Lame parameters
 #   boundary_test   collide(): sticky / slip / separate, Coulomb friction, moving obstacles
+#   collider_test   collider_distance(): signed distance + normal of plane, sphere, box,
+#                   cylinder, inside/outside, moving obstacles; collider_bounds()
 #   plasticity_test svd_rotations, Snow (clamp, J_P, hardening, uniaxial closed form),
 #                   DruckerPrager (return mapping, tip, cone, P = dpsi/dF, objectivity)
 firn_unit_test(math_test ${CMAKE_CURRENT_SOURCE_DIR}/math_test.cpp)
 firn_unit_test(materials_test ${CMAKE_CURRENT_SOURCE_DIR}/materials_test.cpp)
 firn_unit_test(boundary_test ${CMAKE_CURRENT_SOURCE_DIR}/boundary_test.cpp)
+firn_unit_test(collider_test ${CMAKE_CURRENT_SOURCE_DIR}/collider_test.cpp)
 firn_unit_test(plasticity_test ${CMAKE_CURRENT_SOURCE_DIR}/plasticity_test.cpp)

@@ -302,7 +302,7 @@ Mat<dim> first_piola(const Model& m, const Mat<dim>& F, double plastic = 0) {
 }
 
 template <int dim>
-using Material = std::variant<NeoHookean<dim>, FixedCorotated<dim>, Fluid<dim>>;
+using Material = std::variant<NeoHookean<dim>, FixedCorotated<dim>, Fluid<dim>, Snow<dim>, DruckerPrager<dim>>;
 
 /// Build the model a scene material describes.
 template <int dim>
@@ -313,6 +313,18 @@ Material<dim> make_material(const MaterialSpec& spec) {
       return NeoHookean<dim>{l.mu, l.lambda, spec.density};
     case MaterialModel::fixed_corotated:
       return FixedCorotated<dim>{l.mu, l.lambda, spec.density};
+    case MaterialModel::snow:
+      return Snow<dim>::from_youngs(spec.youngs_modulus, spec.poisson_ratio, spec.critical_compression,
+                                    spec.critical_stretch, spec.hardening, spec.density, spec.max_hardening);
+    case MaterialModel::drucker_prager: {
+      DruckerPrager<dim> m{l.mu, l.lambda, spec.friction_angle * M_PI / 180, spec.cohesion, spec.density};
+      m.hardening = spec.friction_hardening;
+      m.h0 = spec.h0;
+      m.h1 = spec.h1;
+      m.h2 = spec.h2;
+      m.h3 = spec.h3;
+      return m;
+    }
     case MaterialModel::fluid:
       break;
   }

@@ -5,6 +5,7 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <limits>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -19,8 +20,9 @@ struct SceneError : std::runtime_error {
 
 enum class WallType { sticky, slip, separate };
 enum class Transfer { mls, apic, pic, flip };
-enum class MaterialModel { neo_hookean, fixed_corotated, fluid };
+enum class MaterialModel { neo_hookean, fixed_corotated, fluid, snow, drucker_prager };
 enum class Shape { box, sphere, cylinder };
+enum class ColliderShape { plane, sphere, box, cylinder };
 
 /// One domain face: axis 0..dim-1, side 0 = lower, 1 = upper.
 struct WallSpec {
@@ -64,6 +66,16 @@ struct MaterialSpec {
   double bulk_modulus = 2e5;
   double gamma = 7.0;
   double viscosity = 0.0;  // dynamic viscosity, Pa s
+  // snow (Stomakhin et al. 2013)
+  double critical_compression = 2.5e-2;  // theta_c
+  double critical_stretch = 7.5e-3;      // theta_s
+  double hardening = 10.0;               // xi
+  double max_hardening = std::numeric_limits<double>::infinity();  // cap on exp(xi (1 - J_P))
+  // drucker_prager (Klar et al. 2016)
+  double friction_angle = 30.0;  // degrees
+  double cohesion = 0.0;         // Pa
+  bool friction_hardening = false;
+  double h0 = 35.0, h1 = 9.0, h2 = 0.2, h3 = 10.0;  // phi = h0 + (h1 q - h3) exp(-h2 q), degrees
 };
 
 struct BodySpec {
@@ -78,6 +90,21 @@ struct BodySpec {
   std::array<double, 3> velocity{0, 0, 0};
   double jitter = 0.0;     // fraction of the lattice spacing, [0, 1)
   std::uint64_t seed = 1;  // for the jitter
+};
+
+/// An analytic obstacle acting on grid nodes (see boundary.hpp). Positions are those at t = 0;
+/// at time t the obstacle is displaced by velocity * t.
+struct ColliderSpec {
+  ColliderShape shape = ColliderShape::plane;
+  std::array<double, 3> point{0, 0, 0}, normal{0, 1, 0};  // plane; normal unit (normalised by the parser)
+  std::array<double, 3> center{0, 0, 0};                  // sphere, cylinder
+  double radius = 0.0;                                    // sphere, cylinder
+  int axis = 2;                                           // cylinder axis 0,1,2
+  double height = 0.0;                                    // cylinder length along axis
+  std::array<double, 3> lower{0, 0, 0}, upper{0, 0, 0};  // box (a solid obstacle)
+  WallType type = WallType::slip;
+  double friction = 0.0;                   // Coulomb coefficient, used by `separate`
+  std::array<double, 3> velocity{0, 0, 0};  // constant velocity of the obstacle [m/s]
 };
 
 struct OutputSpec {
@@ -97,6 +124,7 @@ struct Scene {
   PhysicsSpec physics;
   std::vector<MaterialSpec> materials;
   std::vector<BodySpec> bodies;
+  std::vector<ColliderSpec> colliders;  // optional [[colliders]]
   OutputSpec output;
 };
 
@@ -113,6 +141,7 @@ const char* to_string(WallType);
 const char* to_string(Transfer);
 const char* to_string(MaterialModel);
 const char* to_string(Shape);
+const char* to_string(ColliderShape);
 
 // --- Body geometry and the particle lattice ----------------------------------------------
 //
