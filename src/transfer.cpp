@@ -6,7 +6,6 @@
 namespace firn {
 namespace {
 
-
 /// Strides (in doubles) of the ghosted local array: one node is `dof` doubles, x fastest.
 template <int dim>
 struct LocalLayout {
@@ -134,11 +133,11 @@ inline void gather_mls(const Box<dim, Kernel>& box, const LocalLayout<dim>& L, c
 template <int dim, class Kernel, Transfer scheme, class Model>
 void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const Model& model, double dt,
              const Grid<dim>& grid, double* local) {
+  static_assert(scheme != Transfer::mls, "MLS has its own kernel, p2g_mls");
   constexpr int nm = dim * dim;
-  constexpr bool affine = scheme == Transfer::mls || scheme == Transfer::apic;
+  constexpr bool affine = scheme == Transfer::apic;
   const LocalLayout<dim> L(grid);
   const double dx = grid.dx(), inv_dx = grid.inv_dx();
-  const double Dinv = Kernel::inertia_inv * inv_dx * inv_dx;  // MLS/APIC inverse inertia
   for (std::size_t p = begin; p < end; ++p) {
     const Box<dim, Kernel> box(&P.x[dim * p], grid, L);
     const Eigen::Map<const Vec<dim>> v(&P.v[dim * p]);
@@ -146,10 +145,9 @@ void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
     const double m = P.mass[p], vol = P.volume0[p];
     const Mat<dim> tau = model.kirchhoff(F, C, P.plastic[p]);
 
-    // Node momentum: w (m v + A (a - fx)) [+ G grad w]. MLS (Hu et al. 2018) folds the stress
-    // force into the affine term; the others apply f_i = -vol tau grad w_i as dt f_i.
+    // Node momentum: w (m v + A (a - fx)) + G grad w, with the APIC affine term A (zero for PIC
+    // and FLIP) and the stress force f_i = -vol tau grad w_i applied as dt f_i.
     Mat<dim> A = Mat<dim>::Zero();
-    if constexpr (scheme == Transfer::mls) A = (m * C - (dt * vol * Dinv) * tau) * dx;
     if constexpr (scheme == Transfer::apic) A = m * C * dx;
     const Mat<dim> G = (-dt * vol * inv_dx) * tau;  // grad w is in grid units: divide by dx
     double q[dim], Ad[dim][3] = {}, Gd[dim][3] = {};
@@ -167,21 +165,17 @@ void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
           double* node = row + a * L.stride[0];
           const double wt = box.w[0][a] * wbc;
           node[0] += wt * m;
-          double grad[3] = {0, 0, 0};
-          if constexpr (!(scheme == Transfer::mls)) {
-            grad[0] = box.dw[0][a] * wbc;
-            grad[1] = box.w[0][a] * box.dw[1][b] * box.w[2][c];
-            grad[2] = box.w[0][a] * box.w[1][b] * box.dw[2][c];
-          }
+          const double grad[3] = {box.dw[0][a] * wbc, box.w[0][a] * box.dw[1][b] * box.w[2][c],
+                                  box.w[0][a] * box.w[1][b] * box.dw[2][c]};
           for (int i = 0; i < dim; ++i) {
             double mom = wt * (qbc[i] + (affine ? Ad[i][0] * box.d[0][a] : 0.0));
-            if constexpr (scheme != Transfer::mls) {
-              double force = 0;
-              for (int j = 0; j < dim; ++j) force += Gd[i][j] * grad[j];
-              // FLIP keeps forces apart: it needs the grid velocity before and after the update.
-              if constexpr (scheme == Transfer::flip) node[1 + dim + i] += force;
-              else mom += force;
-            }
+            double force = 0;
+            for (int j = 0; j < dim; ++j) force += Gd[i][j] * grad[j];
+            // FLIP keeps forces apart: it needs the grid velocity before and after the update.
+            if constexpr (scheme == Transfer::flip)
+              node[1 + dim + i] += force;
+            else
+              mom += force;
             node[1 + i] += mom;
           }
         }
