@@ -11,12 +11,15 @@
 #include <cmath>
 #include <random>
 #include <type_traits>
+#include "random_matrices.hpp"
 
 namespace {
 
 using firn::FixedCorotated;
 using firn::Fluid;
 using firn::Mat;
+using firn::test::random_matrix;
+using firn::test::random_rotation;
 using firn::NeoHookean;
 
 constexpr double kE = 1e5, kNu = 0.3, kRho = 1000.0;
@@ -52,34 +55,12 @@ double modulus(const M& m) {
   else return m.lambda + 2 * m.mu;
 }
 
-template <int dim>
-Mat<dim> random_matrix(std::mt19937& rng, double scale) {
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
-  Mat<dim> M;
-  for (int i = 0; i < dim; ++i)
-    for (int j = 0; j < dim; ++j) M(i, j) = scale * u(rng);
-  return M;
-}
-
 // F = I + 0.2 * random, with det F >= 0.3 so ln J and J^-gamma stay moderate.
 template <int dim>
 Mat<dim> random_F_near_identity(std::mt19937& rng) {
   for (;;) {
     const Mat<dim> F = Mat<dim>::Identity() + random_matrix<dim>(rng, 0.2);
     if (F.determinant() >= 0.3) return F;
-  }
-}
-
-template <int dim>
-Mat<dim> random_rotation(std::mt19937& rng) {
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
-  if constexpr (dim == 2) {
-    const double t = M_PI * u(rng);
-    Mat<2> R;
-    R << std::cos(t), -std::sin(t), std::sin(t), std::cos(t);
-    return R;
-  } else {
-    return Eigen::Quaterniond(u(rng), u(rng), u(rng), u(rng)).normalized().toRotationMatrix();
   }
 }
 

@@ -17,10 +17,14 @@
 #include <cmath>
 #include <random>
 
+#include "random_matrices.hpp"
+
 namespace {
 
 using firn::CubicBSpline;
 using firn::Mat;
+using firn::test::random_matrix;
+using firn::test::random_rotation;
 using firn::QuadraticBSpline;
 using firn::Vec;
 
@@ -210,15 +214,6 @@ TEST(Kernel, HandValuesOnNode) {
 // ------------------------------------------------------------------------------------------
 // polar_rotation
 
-template <int dim>
-Mat<dim> random_matrix(std::mt19937& rng, double scale = 1.0) {
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
-  Mat<dim> M;
-  for (int i = 0; i < dim; ++i)
-    for (int j = 0; j < dim; ++j) M(i, j) = scale * u(rng);
-  return M;
-}
-
 // A random F with det F > 0, not too close to singular (det >= 0.05 |F|^dim) so the polar
 // factor is well conditioned and the tolerances below are meaningful.
 template <int dim>
@@ -226,20 +221,6 @@ Mat<dim> random_F(std::mt19937& rng) {
   for (;;) {
     Mat<dim> F = random_matrix<dim>(rng, 2.0);
     if (F.determinant() >= 0.05 * std::pow(F.norm(), dim)) return F;
-  }
-}
-
-template <int dim>
-Mat<dim> random_rotation(std::mt19937& rng) {
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
-  if constexpr (dim == 2) {
-    const double t = M_PI * u(rng);
-    Mat<2> R;
-    R << std::cos(t), -std::sin(t), std::sin(t), std::cos(t);
-    return R;
-  } else {
-    Eigen::Quaterniond q(u(rng), u(rng), u(rng), u(rng));
-    return q.normalized().toRotationMatrix();
   }
 }
 

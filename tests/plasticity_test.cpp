@@ -16,38 +16,19 @@
 
 #include "firn/materials.hpp"
 #include "firn/math.hpp"
+#include "random_matrices.hpp"
 
 namespace {
 
 using firn::DruckerPrager;
 using firn::FixedCorotated;
 using firn::Mat;
+using firn::test::random_matrix;
+using firn::test::random_rotation;
 using firn::Snow;
 using firn::Vec;
 
 constexpr double kPi = 3.14159265358979323846;
-
-template <int dim>
-Mat<dim> random_matrix(std::mt19937& rng, double scale) {
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
-  Mat<dim> M;
-  for (int i = 0; i < dim; ++i)
-    for (int j = 0; j < dim; ++j) M(i, j) = scale * u(rng);
-  return M;
-}
-
-template <int dim>
-Mat<dim> random_rotation(std::mt19937& rng) {
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
-  if constexpr (dim == 2) {
-    const double t = kPi * u(rng);
-    Mat<2> R;
-    R << std::cos(t), -std::sin(t), std::sin(t), std::cos(t);
-    return R;
-  } else {
-    return Eigen::Quaterniond(u(rng), u(rng), u(rng), u(rng)).normalized().toRotationMatrix();
-  }
-}
 
 // F = I + scale * random with det F >= 0.5.
 template <int dim>
