@@ -96,11 +96,7 @@ velocity = [-1.0, 0.0, 1.0]
 directory = "unused"
 )";
 
-int world_rank() {
-  int r = 0;
-  MPI_Comm_rank(PETSC_COMM_WORLD, &r);
-  return r;
-}
+using test::world_rank;
 
 template <int dim>
 void expect_p2g_conserves(const std::string& toml, Transfer scheme, std::vector<std::string> overrides = {}) {

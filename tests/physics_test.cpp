@@ -8,21 +8,8 @@
 
 using namespace firn;
 
-namespace {
-
-int world_rank() {
-  int r = 0;
-  MPI_Comm_rank(PETSC_COMM_WORLD, &r);
-  return r;
-}
-
-double allsum(double x) {
-  double s = 0;
-  MPI_Allreduce(&x, &s, 1, MPI_DOUBLE, MPI_SUM, PETSC_COMM_WORLD);
-  return s;
-}
-
-}  // namespace
+using test::allsum;
+using test::world_rank;
 
 // Free fall: while nothing touches a wall, the momentum change is exactly the gravity impulse
 // M g t (P2G/G2P conserve momentum; the stress forces sum to zero).

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <mpi.h>
+#include <petscsys.h>
 
 #include <map>
 #include <string>
@@ -12,6 +13,19 @@
 #include "firn/simulation.hpp"
 
 namespace firn::test {
+
+/// Rank in PETSC_COMM_WORLD, and a sum over it: the tests' two one-line collectives.
+inline int world_rank() {
+  int r = 0;
+  MPI_Comm_rank(PETSC_COMM_WORLD, &r);
+  return r;
+}
+
+inline double allsum(double x) {
+  double s = 0;
+  MPI_Allreduce(&x, &s, 1, MPI_DOUBLE, MPI_SUM, PETSC_COMM_WORLD);
+  return s;
+}
 
 inline Scene scene_from(const std::string& toml, const std::vector<std::string>& overrides = {}) {
   return parse_scene(toml, "test.toml", overrides);
