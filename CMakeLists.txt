@@ -30,7 +30,8 @@ find_package(tomlplusplus REQUIRED)
 # can be built and tested without the solver.
 add_library(firn_scene src/scene.cpp)
 target_include_directories(firn_scene PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(firn_scene PUBLIC tomlplusplus::tomlplusplus)
+# The scene reader reads each material model's keys from its header (materials/registry.hpp): Eigen headers.
+target_link_libraries(firn_scene PUBLIC tomlplusplus::tomlplusplus Eigen3::Eigen)
 
 add_library(firn_io src/io.cpp)
 target_include_directories(firn_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

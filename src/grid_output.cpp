@@ -31,7 +31,7 @@ void project_to_grid(const Particles<dim>& particles, const std::vector<Material
                      const TransferSettings& transfer, Grid<dim>& grid) {
   LogScope scope(grid_output_event());
   double* local = grid.begin_p2g();
-  p2g<dim>(particles, materials, transfer, 0.0, grid, local);
+  p2g_inertia<dim>(particles, materials, transfer, grid, local);
   double* owned = grid.scatter_add();
   const int dof = grid.dof();
   const PetscInt n = grid.owned().count();

@@ -1,5 +1,6 @@
 #include "firn/particles.hpp"
 
+#include <algorithm>
 #include <cstring>
 
 namespace firn {
@@ -24,7 +25,7 @@ void Particles<dim>::resize(std::size_t n) {
 
 template <int dim>
 void Particles<dim>::add(const Vec<dim>& position, const Vec<dim>& velocity, double m, double vol0,
-                         int mat, std::uint64_t pid) {
+                         int mat, std::uint64_t pid, const double* state0) {
   for (int d = 0; d < dim; ++d) {
     x.push_back(position[d]);
     v.push_back(velocity[d]);
@@ -36,8 +37,7 @@ void Particles<dim>::add(const Vec<dim>& position, const Vec<dim>& velocity, dou
   }
   mass.push_back(m);
   volume0.push_back(vol0);
-  plastic.push_back(1.0);
-  log_volume_gain.push_back(0.0);
+  state.insert(state.end(), state0, state0 + state_width);
   material.push_back(mat);
   id.push_back(pid);
 }
@@ -46,7 +46,7 @@ namespace {
 // Move element `from` to slot `to` of a field with `width` values per particle.
 template <class T>
 inline void move_slot(std::vector<T>& f, int width, std::size_t from, std::size_t to) {
-  std::memmove(&f[width * to], &f[width * from], sizeof(T) * width);
+  std::memmove(f.data() + width * to, f.data() + width * from, sizeof(T) * width);  // data(): width may be 0
 }
 }  // namespace
 
@@ -71,10 +71,10 @@ void Particles<dim>::permute(const std::vector<std::uint32_t>& perm) {
   // In place, cycle by cycle (one particle of scratch and a bit per particle), so that sorting
   // never needs a second copy of a field: peak memory stays the particles themselves.
   std::vector<bool> done(perm.size(), false);
-  double saved[packed_doubles];
+  std::vector<double> saved(packed_doubles());
   for (std::size_t start = 0; start < perm.size(); ++start) {
     if (done[start] || perm[start] == start) continue;
-    pack(start, saved);
+    pack(start, saved.data());
     std::size_t q = start;
     while (true) {
       done[q] = true;
@@ -83,7 +83,7 @@ void Particles<dim>::permute(const std::vector<std::uint32_t>& perm) {
       copy(src, q);
       q = src;
     }
-    store(q, saved);
+    store(q, saved.data());
   }
 }
 
@@ -99,8 +99,8 @@ void Particles<dim>::store(std::size_t p, const double* in) {
   in += nmat;
   mass[p] = *in++;
   volume0[p] = *in++;
-  plastic[p] = *in++;
-  log_volume_gain[p] = *in++;
+  std::copy_n(in, state_width, state.data() + state_width * p);
+  in += state_width;
   std::int64_t mat;
   std::memcpy(&mat, in++, sizeof(double));
   material[p] = static_cast<std::int32_t>(mat);
@@ -115,8 +115,7 @@ void Particles<dim>::pack(std::size_t p, double* out) const {
   out = std::copy_n(&F[nmat * p], nmat, out);
   *out++ = mass[p];
   *out++ = volume0[p];
-  *out++ = plastic[p];
-  *out++ = log_volume_gain[p];
+  out = std::copy_n(state.data() + state_width * p, state_width, out);
   std::int64_t mat = material[p];
   std::memcpy(out++, &mat, sizeof(double));  // integers travel bitwise, never through a double
   std::memcpy(out++, &id[p], sizeof(double));
@@ -134,8 +133,8 @@ void Particles<dim>::unpack_append(const double* in) {
   in += nmat;
   mass.push_back(*in++);
   volume0.push_back(*in++);
-  plastic.push_back(*in++);
-  log_volume_gain.push_back(*in++);
+  state.insert(state.end(), in, in + state_width);
+  in += state_width;
   std::int64_t mat;
   std::memcpy(&mat, in++, sizeof(double));
   material.push_back(static_cast<std::int32_t>(mat));
@@ -172,7 +171,7 @@ Migrator<dim>::~Migrator() {
 
 template <int dim>
 std::size_t Migrator<dim>::migrate(Particles<dim>& P, const std::vector<Leaver>& leavers) {
-  constexpr int W = Particles<dim>::packed_doubles;
+  const int W = P.packed_doubles();
   const int n = int(neighbours_.size());
   std::vector<int> send_count(n, 0), recv_count(n, 0), send_displ(n + 1, 0), recv_displ(n + 1, 0);
   for (const Leaver& l : leavers) ++send_count[slot_[l.rank]];

@@ -9,6 +9,8 @@
 // error about such a node names the override instead of a line of the file.
 #include "firn/scene.hpp"
 
+#include "firn/materials/registry.hpp"
+
 #include <toml++/toml.h>
 
 #include <algorithm>
@@ -52,17 +54,6 @@ const char* to_string(Transfer t) {
     case Transfer::apic: return "apic";
     case Transfer::pic: return "pic";
     case Transfer::flip: return "flip";
-  }
-  return "?";
-}
-
-const char* to_string(MaterialModel m) {
-  switch (m) {
-    case MaterialModel::neo_hookean: return "neo_hookean";
-    case MaterialModel::fixed_corotated: return "fixed_corotated";
-    case MaterialModel::fluid: return "fluid";
-    case MaterialModel::snow: return "snow";
-    case MaterialModel::drucker_prager: return "drucker_prager";
   }
   return "?";
 }
@@ -217,7 +208,7 @@ std::size_t count_body_particles(const Scene& s, int body) {
 
 namespace {
 
-constexpr double inf = std::numeric_limits<double>::infinity();
+constexpr double inf = Range::inf;
 const std::vector<std::string> axis_names = {"x", "y", "z"};
 using Names = std::vector<std::string>;
 
@@ -229,13 +220,6 @@ std::string list(const Names& names) {
   std::string out;
   for (const auto& n : names) out += (out.empty() ? "" : ", ") + n;
   return out;
-}
-
-// Shortest text that reads back as the same double: 0.1, not 0.10000000000000001.
-std::string format_number(double x) {
-  char buf[64];
-  const auto r = std::to_chars(buf, buf + sizeof buf, x);
-  return std::string(buf, r.ptr);
 }
 
 // About ten significant digits, for computed values such as a cell count of 33.3333333.
@@ -290,30 +274,6 @@ std::string show(const toml::node& n) {
   constexpr std::size_t max_len = 60;
   return out.size() > max_len ? out.substr(0, max_len) + "..." : out;
 }
-
-/// Allowed values of a number: an interval, open or closed at each end. Infinite and NaN values
-/// are never allowed (TOML can spell them, no scene means them).
-struct Range {
-  double lo = -inf, hi = inf;
-  bool lo_closed = true, hi_closed = true;
-
-  bool contains(double x) const {
-    if (!std::isfinite(x)) return false;
-    return (lo_closed ? x >= lo : x > lo) && (hi_closed ? x <= hi : x < hi);
-  }
-  /// "0 < cfl <= 1", "density > 0", "any finite number".
-  std::string describe(std::string_view name) const {
-    const std::string n(name);
-    const std::string lo_op = lo_closed ? " <= " : " < ", hi_op = hi_closed ? " <= " : " < ";
-    if (lo == -inf && hi == inf) return "any finite number";
-    if (hi == inf) return n + (lo_closed ? " >= " : " > ") + format_number(lo);
-    if (lo == -inf) return n + hi_op + format_number(hi);
-    return format_number(lo) + lo_op + n + hi_op + format_number(hi);
-  }
-};
-
-Range positive() { return {0, inf, false, true}; }
-Range non_negative() { return {0, inf, true, true}; }
 
 /// Reads values out of the document with their dotted paths and throws SceneErrors that point
 /// at the offending node: "FILE:LINE:COL: PATH: problem", or "FILE: --set KEY: ..." when the
@@ -603,57 +563,30 @@ PhysicsSpec read_physics(const Checker& c, const toml::table& t, int dim) {
   return s;
 }
 
+/// A material's model, then the model's own keys (materials/registry.hpp): defaults, ranges and
+/// the allowed keys all come from the model's parameters().
 MaterialSpec read_material(const Checker& c, const std::string& name, const toml::table& t) {
   const std::string p = "materials." + name;
+  Names model_names;
+  for (const ModelInfo& m : material_models()) model_names.push_back(m.name);
+  const ModelInfo& model = material_models()[c.one_of(t, "model", p, model_names, std::nullopt)];
   MaterialSpec m;
   m.name = name;
-  m.model = c.choice(t, "model", p,
-                     {MaterialModel::neo_hookean, MaterialModel::fixed_corotated, MaterialModel::fluid,
-                      MaterialModel::snow, MaterialModel::drucker_prager},
-                     std::optional<MaterialModel>());
+  m.model = model.name;
   // Keys of another model are errors rather than ignored: a bulk_modulus on a solid is a typo or
   // a misunderstanding, and silently dropping it would run a different material than intended.
-  Names keys{"model", "density"};
-  switch (m.model) {
-    case MaterialModel::fluid: keys.insert(keys.end(), {"bulk_modulus", "gamma", "viscosity"}); break;
-    case MaterialModel::snow:
-      keys.insert(keys.end(), {"youngs_modulus", "poisson_ratio", "critical_compression", "critical_stretch",
-                               "hardening", "max_hardening"});
-      break;
-    case MaterialModel::drucker_prager:
-      keys.insert(keys.end(), {"youngs_modulus", "poisson_ratio", "friction_angle", "cohesion", "friction_hardening",
-                               "h0", "h1", "h2", "h3", "volume_correction"});
-      break;
-    default: keys.insert(keys.end(), {"youngs_modulus", "poisson_ratio"}); break;
+  Names keys{"model"};
+  for (const Parameter& k : model.parameters) keys.push_back(k.key);
+  c.check_keys(t, p, keys, "unknown key for model \"" + model.name + "\"");
+  for (const Parameter& k : model.parameters) {
+    if (k.kind == Parameter::Kind::boolean)
+      m.values.set(k.key, c.boolean(t, k.key, p, k.default_value != 0) ? 1.0 : 0.0);
+    else if (!t.contains(k.key))
+      m.values.set(k.key, k.default_value);  // a default need not lie in the range (max_hardening = inf)
+    else
+      m.values.set(k.key, c.number(t, k.key, p, k.default_value, k.allowed));
   }
-  c.check_keys(t, p, keys, std::string("unknown key for model \"") + to_string(m.model) + "\"");
-  const bool snow = m.model == MaterialModel::snow;
-  // Snow's defaults are the paper's (E0 = 1.4e5 Pa, nu = 0.2, rho = 400).
-  m.density = c.number(t, "density", p, snow ? 400.0 : 1000.0, positive());
-  if (m.model == MaterialModel::fluid) {
-    m.bulk_modulus = c.number(t, "bulk_modulus", p, 2e5, positive());
-    m.gamma = c.number(t, "gamma", p, 7.0, positive());
-    m.viscosity = c.number(t, "viscosity", p, 0.0, non_negative());
-    return m;
-  }
-  m.youngs_modulus = c.number(t, "youngs_modulus", p, snow ? 1.4e5 : 1e5, positive());
-  m.poisson_ratio = c.number(t, "poisson_ratio", p, snow ? 0.2 : 0.3, Range{-1, 0.5, false, false});
-  if (snow) {
-    m.critical_compression = c.number(t, "critical_compression", p, 2.5e-2, Range{0, 1, false, false});
-    m.critical_stretch = c.number(t, "critical_stretch", p, 7.5e-3, non_negative());
-    m.hardening = c.number(t, "hardening", p, 10.0, non_negative());
-    if (t.contains("max_hardening")) m.max_hardening = c.number(t, "max_hardening", p, 1.0, Range{1, inf});
-  }
-  if (m.model == MaterialModel::drucker_prager) {
-    m.friction_angle = c.number(t, "friction_angle", p, 30.0, Range{0, 90, true, false});
-    m.cohesion = c.number(t, "cohesion", p, 0.0, non_negative());
-    m.friction_hardening = c.boolean(t, "friction_hardening", p, false);
-    m.h0 = c.number(t, "h0", p, 35.0, Range{0, 90, true, false});
-    m.h1 = c.number(t, "h1", p, 9.0, non_negative());
-    m.h2 = c.number(t, "h2", p, 0.2, non_negative());
-    m.h3 = c.number(t, "h3", p, 10.0, non_negative());
-    m.volume_correction = c.boolean(t, "volume_correction", p, false);
-  }
+  m.density = m.values.get("density");
   return m;
 }
 

@@ -83,8 +83,9 @@ Simulation<dim>::Simulation(MPI_Comm comm, const Scene& scene) : comm_(comm), sc
   FIRN_MPI(MPI_Comm_rank(comm, &rank_));
   FIRN_MPI(MPI_Comm_size(comm, &size_));
   for (const MaterialSpec& m : scene.materials) {
-    materials_.push_back(make_material<dim>(m));
+    materials_.push_back(make_material<dim>(m.model, m.values));
     max_wave_speed_ = std::max(max_wave_speed_, wave_speed<dim>(materials_.back()));
+    particles_.state_width = std::max(particles_.state_width, state_width<dim>(materials_.back()));
   }
   transfer_ = {scene.physics.transfer, scene.physics.flip_blend};
   for (int d = 0; d < dim; ++d) {
@@ -229,11 +230,16 @@ void Simulation<dim>::create_particles() {
   std::size_t n = 0;
   for_each_owned_lattice_point([&](const BodySpec&, const Vec<dim>&, std::uint64_t) { ++n; });
   particles_.reserve(n + n / 64 + 64);
+  // Each material's initial model state, padded with zeros to the particles' state width.
+  std::vector<std::vector<double>> state0(materials_.size(), std::vector<double>(particles_.state_width, 0.0));
+  for (std::size_t m = 0; m < materials_.size(); ++m)
+    std::visit([&](const auto& model) { initial_state(model, state0[m].data()); }, materials_[m]);
   for_each_owned_lattice_point([&](const BodySpec& b, const Vec<dim>& pos, std::uint64_t pid) {
     const double vol0 = std::pow(dx, dim) / b.particles_per_cell;
     Vec<dim> vel;
     for (int d = 0; d < dim; ++d) vel[d] = b.velocity[d];
-    particles_.add(pos, vel, scene_.materials[b.material].density * vol0, vol0, b.material, pid);
+    particles_.add(pos, vel, scene_.materials[b.material].density * vol0, vol0, b.material, pid,
+                   state0[b.material].data());
   });
 }
 
@@ -284,7 +290,7 @@ void Simulation<dim>::step(double dt) {
   {
     Phase phase(ev.p2g);
     double* local = grid_->begin_p2g();
-    p2g<dim>(particles_, materials_, transfer_, dt, *grid_, local);
+    p2g_explicit<dim>(particles_, materials_, transfer_, dt, *grid_, local);
   }
   double* owned;
   {
@@ -376,7 +382,7 @@ Totals Simulation<dim>::totals() const {
     sum[2 + dim] += 0.5 * m * v.squaredNorm();
     const Mat<dim> F = P.deformation(p);
     sum[3 + dim] += P.volume0[p] *
-                    std::visit([&](const auto& model) { return model.energy(F, P.plastic[p]); }, materials_[P.material[p]]);
+                    std::visit([&](const auto& model) { return model.energy(F, P.model_state(p)); }, materials_[P.material[p]]);
     sum[4 + dim] += -m * gravity_.dot(x - lower_);
     mx[0] = std::max(mx[0], v.norm());
   }
@@ -426,7 +432,7 @@ void Simulation<dim>::write_frame(Output& out, int frame) const {
     const Eigen::Map<const Mat<dim>> C(&P.C[dim * dim * p]);
     J[p] = F.determinant();
     const Mat<dim> sigma =
-        std::visit([&](const auto& m) { return m.kirchhoff(F, C, P.plastic[p]); }, materials_[P.material[p]]) / J[p];
+        std::visit([&](const auto& m) { return m.kirchhoff(F, C, P.model_state(p)); }, materials_[P.material[p]]) / J[p];
     pressure[p] = -sigma.trace() / dim;
     Eigen::Map<Eigen::Matrix<double, dim, dim, Eigen::RowMajor>> stress_p(&stress[dim * dim * p]);
     stress_p = sigma;  // row-major: stress[p][i][j] in the file
@@ -439,33 +445,41 @@ void Simulation<dim>::write_frame(Output& out, int frame) const {
       {"material", {}, T::i32, P.material.data()},  {"J", {}, T::f64, J.data()},
       {"pressure", {}, T::f64, pressure.data()},    {"stress", {d, d}, T::f64, stress.data()},
   };
-  // Each plastic model's state, for the models the scene uses: J_P of snow, the accumulated
-  // plastic strain q of Drucker-Prager sand (neutral values on other particles).
+  // The models' state datasets (J_P of snow, the plastic strain of sand, ...), each written once
+  // if any material of the scene has it, in registry order, with its neutral value on the
+  // particles of the other materials.
   std::vector<ParticleField> all = fields;
-  std::vector<double> jp, q;
-  const auto uses = [&](auto tag) {
-    for (const auto& m : materials_)
-      if (std::holds_alternative<decltype(tag)>(m)) return true;
-    return false;
+  struct Column {
+    const char* name;
+    double neutral;
+    std::vector<int> index;  // per material: the model's dataset index, or -1
   };
-  if (uses(Snow<dim>{})) {
-    jp.resize(n);
-    for (std::size_t p = 0; p < n; ++p)
-      jp[p] = std::holds_alternative<Snow<dim>>(materials_[P.material[p]]) ? P.plastic[p] : 1.0;
-    all.push_back({"Jp", {}, T::f64, jp.data()});
-  }
-  if (uses(DruckerPrager<dim>{})) {
-    q.resize(n);
-    for (std::size_t p = 0; p < n; ++p) {
-      const auto* sand = std::get_if<DruckerPrager<dim>>(&materials_[P.material[p]]);
-      q[p] = sand ? sand->accumulated_strain(P.plastic[p]) : 0.0;
+  std::vector<Column> columns;
+  std::vector<std::size_t> order(materials_.size());
+  std::iota(order.begin(), order.end(), std::size_t(0));
+  std::stable_sort(order.begin(), order.end(),
+                   [&](std::size_t a, std::size_t b) { return materials_[a].index() < materials_[b].index(); });
+  for (std::size_t m : order) {
+    const std::vector<Dataset> sets = std::visit([](const auto& model) { return datasets(model); }, materials_[m]);
+    for (std::size_t k = 0; k < sets.size(); ++k) {
+      auto it = std::find_if(columns.begin(), columns.end(),
+                             [&](const Column& c) { return std::strcmp(c.name, sets[k].name) == 0; });
+      if (it == columns.end()) {
+        columns.push_back({sets[k].name, sets[k].neutral, std::vector<int>(materials_.size(), -1)});
+        it = columns.end() - 1;
+      }
+      it->index[m] = int(k);
     }
-    all.push_back({"plastic_strain", {}, T::f64, q.data()});
-    const bool corrected = std::any_of(materials_.begin(), materials_.end(), [](const auto& m) {
-      const auto* sand = std::get_if<DruckerPrager<dim>>(&m);
-      return sand && sand->volume_correction;
-    });
-    if (corrected) all.push_back({"log_volume_gain", {}, T::f64, P.log_volume_gain.data()});
+  }
+  std::vector<std::vector<double>> values(columns.size(), std::vector<double>(n));
+  for (std::size_t c = 0; c < columns.size(); ++c) {
+    for (std::size_t p = 0; p < n; ++p) {
+      const int k = columns[c].index[P.material[p]];
+      values[c][p] = k < 0 ? columns[c].neutral
+                           : std::visit([&](const auto& model) { return model_dataset(model, k, P.model_state(p)); },
+                                        materials_[P.material[p]]);
+    }
+    all.push_back({columns[c].name, {}, T::f64, values[c].data()});
   }
   out.write_particles(frame, steps_, time_, n, all);
   if (scene_.output.grid) {
@@ -541,7 +555,7 @@ int run_dim(MPI_Comm comm, const Scene& scene, const RunOptions& options) {
   if (options.after_setup) options.after_setup();
   if (options.check_only) {
     if (rank == 0) {
-      const double particle_bytes = Particles<dim>::packed_doubles * 8.0;
+      const double particle_bytes = sim.particles().packed_doubles() * 8.0;
       const double grid_bytes = 2.0 * grid_nodes * sim.grid().dof() * 8.0;
       std::printf("scene %s: valid\n", scene.file.c_str());
       std::printf("dimension %d, particles %llu, mass %.6g kg\n", dim, t0.particles, t0.mass);

@@ -126,29 +126,46 @@ FIRN_INLINE void store_slots(double* node, const Slots<dim>& s) {
   }
 }
 
-template <int dim, class Kernel, class Model>
-void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const Model& model, double dt,
+/// MLS P2G of `terms`: node (a,b,c) gets w (base + sum_j d_j col[j]) with base = (m, m v) and
+/// col[j] = (0, A e_j), A = m C dx (inertia) - scale vol D^-1 tau dx (force), the MLS affine
+/// momentum of Hu et al. 2018, eq. 29 (scale = dt in the explicit step). The force alone is
+/// written as the lanes (0, f) at slot force_slot - 1: the slot before the force gets + 0.
+/// With both terms the force goes into the momentum (force_slot = 1): the fused explicit kernel.
+template <int dim, class Kernel, P2GTerms terms, class Model>
+void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const Model& model, const P2GForce& force,
              const Grid<dim>& grid, double* local) {
   constexpr int nm = dim * dim, n = Kernel::support;
+  constexpr bool with_inertia = terms != P2GTerms::force, with_force = terms != P2GTerms::inertia;
+  assert(terms != P2GTerms::inertia_and_force || force.slot == 1);
   const LocalLayout<dim> L(grid);
   const double dx = grid.dx(), inv_dx = grid.inv_dx();
   const double Dinv = Kernel::inertia_inv * inv_dx * inv_dx;
+  const double* Fs = force.deformation ? force.deformation : P.F.data();
+  double* const target = local + (with_inertia ? 0 : force.slot - 1);
   for (std::size_t p = begin; p < end; ++p) {
     // The stress first: it may call log/exp, and every SIMD register is caller-saved, so
     // the stencil weights are computed after it rather than spilled around the call.
-    const Eigen::Map<const Mat<dim>> C(&P.C[nm * p]), F(&P.F[nm * p]);
-    const Mat<dim> tau = model.kirchhoff(F, C, P.plastic[p]);
+    const Eigen::Map<const Mat<dim>> C(&P.C[nm * p]), F(&Fs[nm * p]);
+    Mat<dim> tau;
+    if constexpr (with_force) tau = model.kirchhoff(F, C, P.model_state(p));
     const double m = P.mass[p], vol = P.volume0[p];
     const Box<dim, Kernel> box(&P.x[dim * p], grid, L);
-    // Node (a,b,c) gets w (base + sum_j d_j col[j]) with base = (m, m v) and col[j] = (0, A e_j),
-    // A = (m C - dt vol D^-1 tau) dx the MLS affine momentum (Hu et al. 2018, eq. 29).
     // (Built whole, from scalars: lane-by-lane stores read back as a vector stall on store
     // forwarding.)
-    const Mat<dim> A = (m * dx) * C - (dt * vol * Dinv * dx) * tau;
-    const double* v = &P.v[dim * p];
-    double mv[dim];
-    for (int i = 0; i < dim; ++i) mv[i] = m * v[i];
-    const Slots<dim> base = make_slots<dim>(m, mv);
+    Mat<dim> A;
+    if constexpr (terms == P2GTerms::inertia_and_force)
+      A = (m * dx) * C - (force.scale * vol * Dinv * dx) * tau;
+    else if constexpr (with_inertia)
+      A = (m * dx) * C;
+    else
+      A = -(force.scale * vol * Dinv * dx) * tau;
+    Slots<dim> base = {};
+    if constexpr (with_inertia) {
+      const double* v = &P.v[dim * p];
+      double mv[dim];
+      for (int i = 0; i < dim; ++i) mv[i] = m * v[i];
+      base = make_slots<dim>(m, mv);
+    }
     Slots<dim> col[3] = {};
     for (int j = 0; j < dim; ++j) col[j] = make_slots<dim>(0.0, A.col(j).data());
     // Along a row node a gets w_a X + (w_a d_a) Y with X = wbc rb, Y = wbc col[0]: two FMAs.
@@ -157,10 +174,10 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
     for (int c = 0; c < Box<dim, Kernel>::nz; ++c)
       for (int b = 0; b < n; ++b) {
         const double wbc = box.w[1][b] * box.w[2][c];
-        double* row = local + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
+        double* row = target + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
         const Slots<dim> X = wbc * (base + box.d[1][b] * col[1] + box.d[2][c] * col[2]), Y = wbc * col[0];
         for (int a = 0; a < n; ++a) {
-          double* node = row + a * (1 + dim);
+          double* node = row + a * L.stride[0];
           store_slots<dim>(node, load_slots<dim>(node) + box.w[0][a] * X + wd0[a] * Y);
         }
       }
@@ -201,26 +218,32 @@ FIRN_INLINE void gather_mls(const Box<dim, Kernel>& box, const LocalLayout<dim>&
   }
 }
 
-template <int dim, class Kernel, Transfer scheme, class Model>
-void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const Model& model, double dt,
+/// PIC / APIC / FLIP P2G of `terms`. Node momentum: w (m v + A (a - fx)) with the APIC affine
+/// term A (zero for PIC and FLIP); force: f_i = -vol tau grad w_i, written as scale f_i at
+/// force.slot (the explicit step: scale = dt, and into the momentum (slot 1) unless FLIP, which
+/// keeps it apart: it needs the grid velocity before and after the update).
+template <int dim, class Kernel, Transfer scheme, P2GTerms terms, class Model>
+void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const Model& model, const P2GForce& force,
              const Grid<dim>& grid, double* local) {
   static_assert(scheme != Transfer::mls, "MLS has its own kernel, p2g_mls");
   constexpr int nm = dim * dim;
   constexpr bool affine = scheme == Transfer::apic;
+  constexpr bool inertia_term = terms != P2GTerms::force, with_force = terms != P2GTerms::inertia;
+  const bool into_momentum = inertia_term && with_force && force.slot == 1;  // one sum per node value
   const LocalLayout<dim> L(grid);
   const double dx = grid.dx(), inv_dx = grid.inv_dx();
+  const double* Fs = force.deformation ? force.deformation : P.F.data();
   for (std::size_t p = begin; p < end; ++p) {
     const Box<dim, Kernel> box(&P.x[dim * p], grid, L);
     const Eigen::Map<const Vec<dim>> v(&P.v[dim * p]);
-    const Eigen::Map<const Mat<dim>> C(&P.C[nm * p]), F(&P.F[nm * p]);
+    const Eigen::Map<const Mat<dim>> C(&P.C[nm * p]), F(&Fs[nm * p]);
     const double m = P.mass[p], vol = P.volume0[p];
-    const Mat<dim> tau = model.kirchhoff(F, C, P.plastic[p]);
+    Mat<dim> tau = Mat<dim>::Zero();
+    if constexpr (with_force) tau = model.kirchhoff(F, C, P.model_state(p));
 
-    // Node momentum: w (m v + A (a - fx)) + G grad w, with the APIC affine term A (zero for PIC
-    // and FLIP) and the stress force f_i = -vol tau grad w_i applied as dt f_i.
     Mat<dim> A = Mat<dim>::Zero();
     if constexpr (scheme == Transfer::apic) A = m * C * dx;
-    const Mat<dim> G = (-dt * vol * inv_dx) * tau;  // grad w is in grid units: divide by dx
+    const Mat<dim> G = (-force.scale * vol * inv_dx) * tau;  // grad w is in grid units: divide by dx
     double q[dim], Ad[dim][3] = {}, Gd[dim][3] = {};
     for (int i = 0; i < dim; ++i) {
       q[i] = m * v[i];
@@ -235,19 +258,20 @@ void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
         for (int a = 0; a < Box<dim, Kernel>::n; ++a) {
           double* node = row + a * L.stride[0];
           const double wt = box.w[0][a] * wbc;
-          node[0] += wt * m;
+          if constexpr (inertia_term) node[0] += wt * m;
           const double grad[3] = {box.dw[0][a] * wbc, box.w[0][a] * box.dw[1][b] * box.w[2][c],
                                   box.w[0][a] * box.w[1][b] * box.dw[2][c]};
           for (int i = 0; i < dim; ++i) {
-            double mom = wt * (qbc[i] + (affine ? Ad[i][0] * box.d[0][a] : 0.0));
-            double force = 0;
-            for (int j = 0; j < dim; ++j) force += Gd[i][j] * grad[j];
-            // FLIP keeps forces apart: it needs the grid velocity before and after the update.
-            if constexpr (scheme == Transfer::flip)
-              node[1 + dim + i] += force;
-            else
-              mom += force;
-            node[1 + i] += mom;
+            double mom = inertia_term ? wt * (qbc[i] + (affine ? Ad[i][0] * box.d[0][a] : 0.0)) : 0.0;
+            double f = 0;
+            if constexpr (with_force)
+              for (int j = 0; j < dim; ++j) f += Gd[i][j] * grad[j];
+            if (into_momentum) {
+              mom += f;
+            } else if constexpr (with_force) {
+              node[force.slot + i] += f;
+            }
+            if constexpr (inertia_term) node[1 + i] += mom;
           }
         }
       }
@@ -327,7 +351,7 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
         for (int k = 0; k < dim; ++k) sum += grad_v(i, k) * Fo[k + j * dim];
         F_new(i, j) = Fo[i + j * dim] + dt * sum;
       }
-    model.project(F_new, P.plastic[p], P.log_volume_gain[p]);
+    project(model, F_new, P.model_state(p));
     const Vec<dim> x_new = (Vec<dim>(x) + dt * v_grid).cwiseMax(lower).cwiseMin(upper);
 
     const double speed2 = v_new.squaredNorm();
@@ -357,15 +381,26 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
   report.max_speed = std::sqrt(max_speed2);
 }
 
-template <int dim, class Kernel, Transfer scheme>
-void p2g_scheme(const Particles<dim>& P, const std::vector<Material<dim>>& materials, double dt,
+template <int dim, class Kernel, Transfer scheme, P2GTerms terms>
+void p2g_scheme(const Particles<dim>& P, const std::vector<Material<dim>>& materials, const P2GForce& force,
                 const Grid<dim>& grid, double* local) {
   for_each_material_run(P, materials, [&](std::size_t b, std::size_t e, const auto& model) {
     if constexpr (scheme == Transfer::mls)
-      p2g_mls<dim, Kernel>(P, b, e, model, dt, grid, local);
+      p2g_mls<dim, Kernel, terms>(P, b, e, model, force, grid, local);
     else
-      p2g_run<dim, Kernel, scheme>(P, b, e, model, dt, grid, local);
+      p2g_run<dim, Kernel, scheme, terms>(P, b, e, model, force, grid, local);
   });
+}
+
+template <int dim, P2GTerms terms>
+void p2g_terms(const Particles<dim>& P, const std::vector<Material<dim>>& materials, Transfer scheme,
+               const P2GForce& force, const Grid<dim>& grid, double* local) {
+  switch (scheme) {
+    case Transfer::mls: return p2g_scheme<dim, SolverKernel, Transfer::mls, terms>(P, materials, force, grid, local);
+    case Transfer::apic: return p2g_scheme<dim, SolverKernel, Transfer::apic, terms>(P, materials, force, grid, local);
+    case Transfer::pic: return p2g_scheme<dim, SolverKernel, Transfer::pic, terms>(P, materials, force, grid, local);
+    case Transfer::flip: return p2g_scheme<dim, SolverKernel, Transfer::flip, terms>(P, materials, force, grid, local);
+  }
 }
 
 template <int dim, class Kernel, Transfer scheme>
@@ -381,14 +416,24 @@ G2PReport g2p_scheme(const double* local, const Grid<dim>& grid, const std::vect
 }  // namespace
 
 template <int dim>
-void p2g(const Particles<dim>& particles, const std::vector<Material<dim>>& materials,
-         const TransferSettings& settings, double dt, Grid<dim>& grid, double* local) {
-  switch (settings.scheme) {
-    case Transfer::mls: return p2g_scheme<dim, SolverKernel, Transfer::mls>(particles, materials, dt, grid, local);
-    case Transfer::apic: return p2g_scheme<dim, SolverKernel, Transfer::apic>(particles, materials, dt, grid, local);
-    case Transfer::pic: return p2g_scheme<dim, SolverKernel, Transfer::pic>(particles, materials, dt, grid, local);
-    case Transfer::flip: return p2g_scheme<dim, SolverKernel, Transfer::flip>(particles, materials, dt, grid, local);
-  }
+void p2g_inertia(const Particles<dim>& particles, const std::vector<Material<dim>>& materials,
+                 const TransferSettings& settings, const Grid<dim>& grid, double* local) {
+  p2g_terms<dim, P2GTerms::inertia>(particles, materials, settings.scheme, P2GForce{}, grid, local);
+}
+
+template <int dim>
+void p2g_force(const Particles<dim>& particles, const std::vector<Material<dim>>& materials,
+               const TransferSettings& settings, const P2GForce& force, const Grid<dim>& grid, double* local) {
+  p2g_terms<dim, P2GTerms::force>(particles, materials, settings.scheme, force, grid, local);
+}
+
+template <int dim>
+void p2g_explicit(const Particles<dim>& particles, const std::vector<Material<dim>>& materials,
+                  const TransferSettings& settings, double dt, const Grid<dim>& grid, double* local) {
+  P2GForce force;
+  force.scale = dt;
+  force.slot = explicit_force_slot(dim, settings.scheme);
+  p2g_terms<dim, P2GTerms::inertia_and_force>(particles, materials, settings.scheme, force, grid, local);
 }
 
 template <int dim>
@@ -405,10 +450,14 @@ G2PReport g2p(const double* local, const Grid<dim>& grid, const std::vector<Mate
   return {};
 }
 
-#define FIRN_INSTANTIATE(dim)                                                                          \
-  template void p2g<dim>(const Particles<dim>&, const std::vector<Material<dim>>&, const TransferSettings&, \
-                         double, Grid<dim>&, double*);                                                  \
-  template G2PReport g2p<dim>(const double*, const Grid<dim>&, const std::vector<Material<dim>>&,       \
+#define FIRN_INSTANTIATE(dim)                                                                              \
+  template void p2g_inertia<dim>(const Particles<dim>&, const std::vector<Material<dim>>&, const TransferSettings&, \
+                                 const Grid<dim>&, double*);                                                  \
+  template void p2g_force<dim>(const Particles<dim>&, const std::vector<Material<dim>>&, const TransferSettings&,   \
+                               const P2GForce&, const Grid<dim>&, double*);                                   \
+  template void p2g_explicit<dim>(const Particles<dim>&, const std::vector<Material<dim>>&,                      \
+                                  const TransferSettings&, double, const Grid<dim>&, double*);                \
+  template G2PReport g2p<dim>(const double*, const Grid<dim>&, const std::vector<Material<dim>>&,           \
                               const TransferSettings&, double, const Vec<dim>&, const Vec<dim>&, Particles<dim>&);
 FIRN_INSTANTIATE(2)
 FIRN_INSTANTIATE(3)

@@ -310,31 +310,30 @@ TEST(LameParameters, HandValues) {
 
 // make_material builds the model the spec names, with the spec's parameters.
 TEST(MakeMaterial, BuildsNamedModel) {
-  firn::MaterialSpec spec;
-  spec.density = 1200.0;
-  spec.youngs_modulus = kE;
-  spec.poisson_ratio = kNu;
+  firn::ParameterValues solid;
+  solid.set("density", 1200.0);
+  solid.set("youngs_modulus", kE);
+  solid.set("poisson_ratio", kNu);
 
-  spec.model = firn::MaterialModel::neo_hookean;
-  const auto nh = firn::make_material<3>(spec);
+  const auto nh = firn::make_material<3>("neo_hookean", solid);
   ASSERT_TRUE(std::holds_alternative<NeoHookean<3>>(nh));
   EXPECT_NEAR(std::get<NeoHookean<3>>(nh).mu, kMu, 1e-12 * kMu);
   EXPECT_NEAR(std::get<NeoHookean<3>>(nh).lambda, kLambda, 1e-12 * kLambda);
   EXPECT_EQ(std::get<NeoHookean<3>>(nh).density, 1200.0);
   EXPECT_NEAR(firn::wave_speed<3>(nh), std::sqrt(7e4 / 0.52 / 1200.0), 1e-12);
 
-  spec.model = firn::MaterialModel::fixed_corotated;
-  const auto fc = firn::make_material<2>(spec);
+  const auto fc = firn::make_material<2>("fixed_corotated", solid);
   ASSERT_TRUE(std::holds_alternative<FixedCorotated<2>>(fc));
   EXPECT_NEAR(std::get<FixedCorotated<2>>(fc).mu, kMu, 1e-12 * kMu);
   EXPECT_NEAR(std::get<FixedCorotated<2>>(fc).lambda, kLambda, 1e-12 * kLambda);
   EXPECT_EQ(std::get<FixedCorotated<2>>(fc).density, 1200.0);
 
-  spec.model = firn::MaterialModel::fluid;
-  spec.bulk_modulus = kK;
-  spec.gamma = kGamma;
-  spec.viscosity = 1e-3;
-  const auto fl = firn::make_material<2>(spec);
+  firn::ParameterValues fluid;
+  fluid.set("density", 1200.0);
+  fluid.set("bulk_modulus", kK);
+  fluid.set("gamma", kGamma);
+  fluid.set("viscosity", 1e-3);
+  const auto fl = firn::make_material<2>("fluid", fluid);
   ASSERT_TRUE(std::holds_alternative<Fluid<2>>(fl));
   const auto& f = std::get<Fluid<2>>(fl);
   EXPECT_EQ(f.bulk_modulus, kK);

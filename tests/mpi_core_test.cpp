@@ -107,7 +107,7 @@ void expect_p2g_conserves(const std::string& toml, Transfer scheme, std::vector<
   auto& grid = sim.grid();
   const auto& P = sim.particles();
   double* local = grid.begin_p2g();
-  p2g<dim>(P, sim.materials(), TransferSettings{scheme, 0.95}, 1e-3, grid, local);
+  p2g_explicit<dim>(P, sim.materials(), TransferSettings{scheme, 0.95}, 1e-3, grid, local);
   const double* owned = grid.scatter_add();
   // Grid totals over owned nodes, particle totals over owned particles; both summed over ranks.
   double g[1 + dim] = {0}, p[1 + dim] = {0}, gs[1 + dim], ps[1 + dim], scale[1 + dim] = {0}, ss[1 + dim];

@@ -161,13 +161,13 @@ TEST(SceneParse, ExampleMaterialsBodiesOutput) {
   const firn::Scene s = parse(example);
   ASSERT_EQ(s.materials.size(), 2u);
   EXPECT_EQ(s.materials[0].name, "jelly");
-  EXPECT_EQ(s.materials[0].model, firn::MaterialModel::neo_hookean);
-  EXPECT_DOUBLE_EQ(s.materials[0].youngs_modulus, 1e5);
-  EXPECT_DOUBLE_EQ(s.materials[0].poisson_ratio, 0.3);
+  EXPECT_EQ(s.materials[0].model, std::string("neo_hookean"));
+  EXPECT_DOUBLE_EQ(s.materials[0].get("youngs_modulus"), 1e5);
+  EXPECT_DOUBLE_EQ(s.materials[0].get("poisson_ratio"), 0.3);
   EXPECT_EQ(s.materials[1].name, "water");
-  EXPECT_EQ(s.materials[1].model, firn::MaterialModel::fluid);
+  EXPECT_EQ(s.materials[1].model, std::string("fluid"));
   EXPECT_DOUBLE_EQ(s.materials[1].density, 998.0);
-  EXPECT_DOUBLE_EQ(s.materials[1].viscosity, 1e-3);
+  EXPECT_DOUBLE_EQ(s.materials[1].get("viscosity"), 1e-3);
 
   ASSERT_EQ(s.bodies.size(), 2u);
   EXPECT_EQ(s.bodies[0].material, 0);
@@ -207,8 +207,8 @@ TEST(SceneParse, DefaultsAndIntegersAsNumbers) {
   EXPECT_DOUBLE_EQ(s.physics.flip_blend, 0.95);
   EXPECT_EQ(s.physics.sort_interval, 10);
   EXPECT_DOUBLE_EQ(s.materials[0].density, 1000.0);
-  EXPECT_DOUBLE_EQ(s.materials[0].youngs_modulus, 1e5);
-  EXPECT_DOUBLE_EQ(s.materials[0].poisson_ratio, 0.3);
+  EXPECT_DOUBLE_EQ(s.materials[0].get("youngs_modulus"), 1e5);
+  EXPECT_DOUBLE_EQ(s.materials[0].get("poisson_ratio"), 0.3);
   const firn::BodySpec& b = s.bodies[0];
   EXPECT_EQ(b.shape, firn::Shape::cylinder);
   EXPECT_EQ(b.axis, 0);
@@ -227,8 +227,8 @@ TEST(SceneParse, TwoDimensionalDefaultsAndFluidDefaults) {
   const std::string text = edit(edit(example, "particles_per_cell = 4\n", ""), "bulk_modulus = 2e5\ngamma = 7.0\n", "");
   const firn::Scene s = parse(text);
   EXPECT_EQ(s.bodies[0].particles_per_cell, 4);  // 2-D default
-  EXPECT_DOUBLE_EQ(s.materials[1].bulk_modulus, 2e5);
-  EXPECT_DOUBLE_EQ(s.materials[1].gamma, 7.0);
+  EXPECT_DOUBLE_EQ(s.materials[1].get("bulk_modulus"), 2e5);
+  EXPECT_DOUBLE_EQ(s.materials[1].get("gamma"), 7.0);
 }
 
 TEST(SceneParse, FacesInheritDomainWallAndFriction) {
@@ -502,7 +502,7 @@ TEST(SceneOverrides, SetValuesArraysAndNewTables) {
   EXPECT_FALSE(s.output.grid);
   EXPECT_EQ(s.domain.faces[0][1].type, firn::WallType::separate);
   EXPECT_EQ(s.domain.faces[1][0].type, firn::WallType::sticky);  // the file's y_lower is kept
-  EXPECT_DOUBLE_EQ(s.materials[1].gamma, 3.0);
+  EXPECT_DOUBLE_EQ(s.materials[1].get("gamma"), 3.0);
   EXPECT_EQ(s.physics.transfer, firn::Transfer::flip);
 }
 
@@ -770,22 +770,22 @@ upper = [0.4, 0.4]
 TEST(ScenePlastic, SnowDefaultsAreThePapers) {
   const firn::Scene s = parse(kPlastic);
   const auto& snow = s.materials[0];
-  EXPECT_EQ(snow.model, firn::MaterialModel::snow);
-  EXPECT_EQ(snow.youngs_modulus, 1.4e5);
-  EXPECT_EQ(snow.poisson_ratio, 0.2);
+  EXPECT_EQ(snow.model, std::string("snow"));
+  EXPECT_EQ(snow.get("youngs_modulus"), 1.4e5);
+  EXPECT_EQ(snow.get("poisson_ratio"), 0.2);
   EXPECT_EQ(snow.density, 400.0);
-  EXPECT_EQ(snow.critical_compression, 2.5e-2);
-  EXPECT_EQ(snow.critical_stretch, 7.5e-3);
-  EXPECT_EQ(snow.hardening, 10.0);
-  EXPECT_TRUE(std::isinf(snow.max_hardening));
+  EXPECT_EQ(snow.get("critical_compression"), 2.5e-2);
+  EXPECT_EQ(snow.get("critical_stretch"), 7.5e-3);
+  EXPECT_EQ(snow.get("hardening"), 10.0);
+  EXPECT_TRUE(std::isinf(snow.get("max_hardening")));
   const auto& sand = s.materials[1];
-  EXPECT_EQ(sand.model, firn::MaterialModel::drucker_prager);
-  EXPECT_EQ(sand.friction_angle, 35.0);
-  EXPECT_EQ(sand.cohesion, 50.0);
-  EXPECT_EQ(sand.youngs_modulus, 1e5);
-  EXPECT_FALSE(sand.volume_correction);
+  EXPECT_EQ(sand.model, std::string("drucker_prager"));
+  EXPECT_EQ(sand.get("friction_angle"), 35.0);
+  EXPECT_EQ(sand.get("cohesion"), 50.0);
+  EXPECT_EQ(sand.get("youngs_modulus"), 1e5);
+  EXPECT_FALSE(sand.get("volume_correction"));
   const firn::Scene v = parse(edit(kPlastic, "cohesion = 50.0", "cohesion = 50.0\nvolume_correction = true"));
-  EXPECT_TRUE(v.materials[1].volume_correction);
+  EXPECT_TRUE(v.materials[1].get("volume_correction"));
 }
 
 TEST(ScenePlastic, BadPlasticKeys) {

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "firn/materials/model.hpp"
 #include "firn/math.hpp"
 
 namespace firn {
@@ -20,10 +21,11 @@ struct Particles {
   std::vector<double> x, v, C, F;
   std::vector<double> mass;     // kg
   std::vector<double> volume0;  // m^3, initial volume (mass / density)
-  std::vector<double> plastic;  // model's scalar plastic state (unused by elastic models)
-  // Drucker-Prager's volume correction (Tampubolon et al. 2017): the log volume gained at the
-  // cone tip and not yet given back (0 at creation; unused by the other models).
-  std::vector<double> log_volume_gain;
+  // The material models' per-particle state (J_P of snow, q and v_c of sand, ...):
+  // state_width doubles per particle, the most any material of the scene needs (0 for a purely
+  // elastic scene: no memory). Each model reads its own slots (materials/model.hpp).
+  std::vector<double> state;
+  int state_width = 0;
   std::vector<std::int32_t> material;
   std::vector<std::uint64_t> id;
 
@@ -38,8 +40,7 @@ struct Particles {
     f(F, nmat);
     f(mass, 1);
     f(volume0, 1);
-    f(plastic, 1);
-    f(log_volume_gain, 1);
+    f(state, state_width);
     f(material, 1);
     f(id, 1);
   }
@@ -50,9 +51,10 @@ struct Particles {
   void resize(std::size_t n);
   void clear() { resize(0); }
 
-  /// Append a particle at rest-state (F = I, C = 0).
+  /// Append a particle at rest-state (F = I, C = 0) with its model state `state0`
+  /// (state_width values).
   void add(const Vec<dim>& position, const Vec<dim>& velocity, double m, double vol0, int mat,
-           std::uint64_t pid);
+           std::uint64_t pid, const double* state0);
 
   /// Remove particles whose flag is set, keeping the order of the others.
   void remove_if(const std::vector<char>& flag);
@@ -62,8 +64,8 @@ struct Particles {
   /// Overwrite particle `to` with particle `from`.
   void copy(std::size_t from, std::size_t to);
 
-  // Packing for migration / IO: a particle is `packed_doubles` doubles (ints stored bitwise).
-  static constexpr int packed_doubles = 2 * dim + 2 * nmat + 4 + 2;
+  // Packing for migration / IO: a particle is packed_doubles() doubles (ints stored bitwise).
+  int packed_doubles() const { return 2 * dim + 2 * nmat + 2 + state_width + 2; }
   void pack(std::size_t p, double* out) const;
   void unpack_append(const double* in);
   void store(std::size_t p, const double* in);  // overwrite particle p with a packed one
@@ -73,6 +75,8 @@ struct Particles {
   Mat<dim> deformation(std::size_t p) const {
     return Eigen::Map<const Mat<dim>>(&F[nmat * p]);
   }
+  StateIn model_state(std::size_t p) const { return {state.data() + state_width * p, state_width}; }
+  StateOut model_state(std::size_t p) { return {state.data() + state_width * p, state_width}; }
 };
 
 /// Moves particles to the ranks that own them, one message per neighbouring rank (MPI

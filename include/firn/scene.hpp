@@ -11,6 +11,8 @@
 #include <string>
 #include <vector>
 
+#include "firn/materials/parameters.hpp"
+
 namespace firn {
 
 /// A scene error: the message names the file, line, key and the allowed values.
@@ -23,7 +25,6 @@ enum class WallType { sticky, slip, separate };
 /// or PETSc's default of equal numbers of nodes.
 enum class Balance { particles, nodes };
 enum class Transfer { mls, apic, pic, flip };
-enum class MaterialModel { neo_hookean, fixed_corotated, fluid, snow, drucker_prager };
 enum class Shape { box, sphere, cylinder };
 enum class ColliderShape { plane, sphere, box, cylinder };
 
@@ -60,28 +61,15 @@ struct PhysicsSpec {
   double damping = 0.0;    // 1/s: grid velocity damping for quasi-static settling (0 = none)
 };
 
+/// One [materials.NAME] table: the model's name and its parameters' values (defaults filled
+/// in). Which keys a model has, and their ranges, the model itself declares
+/// (include/firn/materials/).
 struct MaterialSpec {
   std::string name;
-  MaterialModel model = MaterialModel::neo_hookean;
-  double density = 1000.0;
-  // elastic solids
-  double youngs_modulus = 1e5;
-  double poisson_ratio = 0.3;
-  // fluid
-  double bulk_modulus = 2e5;
-  double gamma = 7.0;
-  double viscosity = 0.0;  // dynamic viscosity, Pa s
-  // snow (Stomakhin et al. 2013)
-  double critical_compression = 2.5e-2;  // theta_c
-  double critical_stretch = 7.5e-3;      // theta_s
-  double hardening = 10.0;               // xi
-  double max_hardening = std::numeric_limits<double>::infinity();  // cap on exp(xi (1 - J_P))
-  // drucker_prager (Klar et al. 2016)
-  double friction_angle = 30.0;  // degrees
-  double cohesion = 0.0;         // Pa
-  bool friction_hardening = false;
-  double h0 = 35.0, h1 = 9.0, h2 = 0.2, h3 = 10.0;  // phi = h0 + (h1 q - h3) exp(-h2 q), degrees
-  bool volume_correction = false;  // Tampubolon et al. 2017: volume gained in tension given back first
+  std::string model;        // a name from material_models() (materials/registry.hpp)
+  double density = 1000.0;  // kg/m^3: every model's `density` parameter
+  ParameterValues values;   // every key of the model
+  double get(std::string_view key) const { return values.get(key); }
 };
 
 struct BodySpec {
@@ -146,7 +134,6 @@ Scene load_scene(const std::string& path, const std::vector<std::string>& overri
 const char* to_string(WallType);
 const char* to_string(Balance);
 const char* to_string(Transfer);
-const char* to_string(MaterialModel);
 const char* to_string(Shape);
 const char* to_string(ColliderShape);
 

@@ -1,9 +1,12 @@
-// Particle <-> grid transfers: P2G (mass, momentum, affine and stress terms) and G2P (velocity,
-// affine matrix, deformation gradient, return mapping, advection).
-//
-// One kernel per direction, templated on dim, the B-spline and the scheme, and instantiated per
-// material model: the per-particle loop makes no virtual call. Particles of one material are
-// contiguous runs (after sorting), and the model is dispatched once per run.
+// Particle <-> grid transfers, one template family (src/transfer.cpp):
+//   p2g_inertia   mass and momentum (with the scheme's affine term)
+//   p2g_force     the stress force of a given particle state (the particles' F or a trial F)
+//   p2g_explicit  both in one pass, the force as a dt impulse: the explicit step's fused kernel
+//                 (the same template as the other two, instantiated with both terms)
+//   g2p           velocity, affine matrix, deformation gradient, return mapping, advection
+// Templated on dim, the B-spline, the scheme and the terms, and instantiated per material
+// model: the per-particle loop makes no virtual call. Particles of one material are contiguous
+// runs (after sorting), and the model is dispatched once per run.
 #pragma once
 
 #include <cstddef>
@@ -40,9 +43,37 @@ struct G2PReport {
   std::vector<std::size_t> left_owned;
 };
 
+/// Which terms a P2G writes (the template parameter of the kernel family).
+enum class P2GTerms { inertia, force, inertia_and_force };
+
+/// The stress force of a P2G: f_i = -sum_p vol_p tau_p grad w_ip (MLS: its affine form),
+/// written as `scale` f_i into slots [slot, slot + dim) of every node.
+struct P2GForce {
+  double scale = 1;
+  int slot = 1;
+  /// nmat doubles per particle to take tau from instead of the particles' F (a trial state); null: F.
+  const double* deformation = nullptr;
+};
+
+/// Where the explicit step puts the dt f impulse: into the momentum, or for FLIP in slots of
+/// its own (the grid update needs the velocity before and after it).
+inline int explicit_force_slot(int dim, Transfer scheme) { return scheme == Transfer::flip ? 1 + dim : 1; }
+
+/// Mass at slot 0 and momentum at slots 1..dim of the ghosted local array.
 template <int dim>
-void p2g(const Particles<dim>& particles, const std::vector<Material<dim>>& materials,
-         const TransferSettings& settings, double dt, Grid<dim>& grid, double* local);
+void p2g_inertia(const Particles<dim>& particles, const std::vector<Material<dim>>& materials,
+                 const TransferSettings& settings, const Grid<dim>& grid, double* local);
+
+/// The stress force alone (see P2GForce). MLS writes its lanes (0, f) from slot `slot - 1`, so
+/// slot >= 1 and the slot before receives + 0.
+template <int dim>
+void p2g_force(const Particles<dim>& particles, const std::vector<Material<dim>>& materials,
+               const TransferSettings& settings, const P2GForce& force, const Grid<dim>& grid, double* local);
+
+/// The explicit step's P2G: inertia, plus the force as an impulse dt f at explicit_force_slot().
+template <int dim>
+void p2g_explicit(const Particles<dim>& particles, const std::vector<Material<dim>>& materials,
+                  const TransferSettings& settings, double dt, const Grid<dim>& grid, double* local);
 
 /// `lower`, `upper`: the domain; particles are kept inside it (the walls are impenetrable).
 template <int dim>

@@ -1,0 +1,202 @@
+// Drucker-Prager sand (Klar et al. 2016), with the optional volume correction of Tampubolon et
+// al. 2017: see the comment on the struct.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+#include "firn/materials/model.hpp"
+
+namespace firn {
+
+/// Drucker-Prager sand (Klar et al. 2016): St-Venant-Kirchhoff elasticity in Hencky strain.
+/// With F_E = U diag(sigma) V^T and eps = log(sigma):
+///   psi = mu |eps|^2 + lambda/2 tr(eps)^2,  P = U diag((2 mu eps + lambda tr eps) / sigma) V^T,
+///   tau = P F^T = U diag(2 mu eps + lambda tr(eps)) U^T.
+/// Yield (stress form, principal Kirchhoff stresses s = 2 mu eps + lambda tr(eps) 1):
+///   f(s) = |dev s| + alpha tr(s) - k_c <= 0,
+///   alpha = sqrt(2/3) 2 sin(phi) / (3 - sin(phi))       (Klar et al.: triaxial compression
+///                                                        calibration to Mohr-Coulomb),
+///   k_c   = sqrt(2/3) 2 d c cos(phi) / (3 - sin(phi))   (cohesion c >= 0),
+/// i.e. for d = 3 the outer (triaxial-compression) Drucker-Prager cone of Mohr-Coulomb with
+/// friction angle phi and cohesion c: s_max - s_min = -(s_max + s_min) sin(phi) + 2 c cos(phi)
+/// on triaxial compression states. Cohesion only shifts the cone tip into tension, to the
+/// hydrostatic stress s_i = c cot(phi) (the Mohr-Coulomb apex) in 2-D and 3-D alike. In 2-D the
+/// same alpha(phi) is used, with d = 2 wherever Klar et al. write d.
+/// In strain terms (dev s = 2 mu eps_hat, tr s = (d lambda + 2 mu) tr eps) the plastic
+/// multiplier of Klar's Algorithm 2 is
+///   delta_gamma = |eps_hat| + (d lambda + 2 mu) / (2 mu) alpha tr(eps) - k_c / (2 mu).
+/// `plastic` holds 1 + q, q = accumulated plastic strain (the particles' common initial value
+/// 1.0 then means q = 0). With hardening on, phi = h0 + (h1 q - h3) exp(-h2 q) (degrees,
+/// Klar et al.: 35, 9, 0.2, 10); else phi = friction_angle (radians).
+/// Volume correction (Tampubolon et al. 2017, option `volume_correction`): projecting a state in
+/// tension to the tip makes the expanded configuration the new rest state, so sand that was
+/// pulled apart and pushed back resists the compression elastically and keeps the volume it
+/// gained. The correction keeps that log volume v_c in the second state scalar (`gain`, >= 0):
+/// the trial Hencky strain is eps + v_c / d 1 (the volume given back first), and after the
+/// return mapping v_c += tr(eps) - tr(eps_new), eps the uncorrected trial strain: it grows at the
+/// tip and goes back to 0 as soon as the corrected state is inside or on the cone, where the
+/// mapping keeps the trace. Without the option v_c stays 0 and the model is Klar et al.'s.
+template <int dim>
+struct DruckerPrager {
+  static constexpr const char* name = "drucker_prager";
+  static constexpr bool allows_inversion = false;  // log(sigma): J <= 0 is a blown-up step
+  static constexpr double initial_plastic = 1.0;   // 1 + q with q = 0
+  double mu, lambda;
+  double friction_angle;  // radians; used when !hardening
+  double cohesion;        // Pa, >= 0
+  double density;
+  bool hardening = false;
+  double h0 = 35, h1 = 9, h2 = 0.2, h3 = 10;  // degrees (Klar et al. 2016 values)
+  bool volume_correction = false;              // Tampubolon et al. 2017
+
+  static std::vector<Parameter> parameters() {
+    return {number("density", 1000.0, positive()),
+            number("youngs_modulus", 1e5, positive()),
+            number("poisson_ratio", 0.3, Range{-1, 0.5, false, false}),
+            number("friction_angle", 30.0, Range{0, 90, true, false}),  // degrees
+            number("cohesion", 0.0, non_negative()),                     // Pa
+            boolean("friction_hardening", false),
+            number("h0", 35.0, Range{0, 90, true, false}),
+            number("h1", 9.0, non_negative()),
+            number("h2", 0.2, non_negative()),
+            number("h3", 10.0, non_negative()),
+            boolean("volume_correction", false)};
+  }
+  static DruckerPrager from(const ParameterValues& p) {
+    const Lame l = lame_parameters(p);
+    DruckerPrager m{l.mu, l.lambda, p.get("friction_angle") * M_PI / 180, p.get("cohesion"), p.get("density")};
+    m.hardening = p.flag("friction_hardening");
+    m.h0 = p.get("h0");
+    m.h1 = p.get("h1");
+    m.h2 = p.get("h2");
+    m.h3 = p.get("h3");
+    m.volume_correction = p.flag("volume_correction");
+    return m;
+  }
+
+  // State: 1 + q, and with the volume correction v_c. Written to the frames as
+  // "plastic_strain" (q) and "log_volume_gain" (v_c), 0 on particles of other materials.
+  int state_width() const { return volume_correction ? 2 : 1; }
+  void initial_state(double* s) const {
+    s[0] = initial_plastic;
+    if (volume_correction) s[1] = 0.0;
+  }
+  std::vector<Dataset> datasets() const {
+    if (volume_correction) return {{"plastic_strain", 0.0}, {"log_volume_gain", 0.0}};
+    return {{"plastic_strain", 0.0}};
+  }
+  double dataset_value(int k, StateIn s) const { return k == 0 ? accumulated_strain(s[0]) : s[1]; }
+
+  static double deg(double degrees) { return degrees * (3.14159265358979323846 / 180); }
+
+  double accumulated_strain(double plastic) const { return plastic - 1; }
+
+  /// Friction angle (radians) at accumulated plastic strain q.
+  double friction(double q) const {
+    if (!hardening) return friction_angle;
+    return deg(h0 + (h1 * q - h3) * std::exp(-h2 * q));
+  }
+  static double alpha_of(double phi) {
+    const double sp = std::sin(phi);
+    return std::sqrt(2.0 / 3.0) * 2 * sp / (3 - sp);
+  }
+  double cohesion_term(double phi) const {  // k_c
+    return std::sqrt(2.0 / 3.0) * 2 * dim * cohesion * std::cos(phi) / (3 - std::sin(phi));
+  }
+
+  /// Klar's delta_gamma (yield function in strain units) at Hencky strain eps, friction phi.
+  double yield_strain(const Vec<dim>& eps, double phi) const {
+    const double tr = eps.sum();
+    const Vec<dim> dev = eps.array() - tr / dim;
+    return dev.norm() + (dim * lambda + 2 * mu) / (2 * mu) * alpha_of(phi) * tr -
+           cohesion_term(phi) / (2 * mu);
+  }
+
+  Vec<dim> principal_kirchhoff(const Vec<dim>& eps) const {
+    return (2 * mu * eps).array() + lambda * eps.sum();
+  }
+
+  Mat<dim> kirchhoff(const Mat<dim>& F, const Mat<dim>& /*grad_v*/, StateIn /*state*/) const {
+    const SVD<dim> s = svd_rotations<dim>(F);
+    const Vec<dim> eps = s.sigma.array().log();
+    return s.U * principal_kirchhoff(eps).asDiagonal() * s.U.transpose();
+  }
+
+  /// Return mapping in log-strain space (Klar et al. 2016, Alg. 2; non-associative: the
+  /// volume is kept in shear). tr(eps) beyond the (shifted) tip -> the tip, stress
+  /// s_i = c cot(phi) (stress-free without cohesion); else outside the cone -> radially onto it
+  /// in the deviatoric plane; inside -> F unchanged (unless a volume correction is given back).
+  /// q += |plastic strain increment|. `gain` = v_c of the volume correction (see above; left
+  /// untouched without the option).
+  void project(Mat<dim>& F, double& plastic, double& gain) const {
+    SVD<dim> s = svd_rotations<dim>(F);
+    if (!(s.sigma(dim - 1) > 0)) return;  // inverted / degenerate: let the caller flag it
+    const double q = accumulated_strain(plastic);
+    const double phi = friction(q);
+    const double alpha = alpha_of(phi);
+    const Vec<dim> eps_trial = s.sigma.array().log();
+    const double vc = volume_correction ? gain : 0.0;
+    const Vec<dim> eps = eps_trial.array() + vc / dim;  // corrected trial strain
+    const double tr = eps.sum();
+    const Vec<dim> eps_hat = eps.array() - tr / dim;
+    const double k = (dim * lambda + 2 * mu) / (2 * mu) * alpha;  // tr-coefficient of delta_gamma
+    const double kc = cohesion_term(phi) / (2 * mu);
+    Vec<dim> eps_new;
+    double dq;
+    const bool at_tip = alpha > 0 && k * tr > kc;
+    if (at_tip) {  // beyond the tip (tr > 0 without cohesion)
+      // Tip: hydrostatic strain e with (d lambda + 2 mu) e = c cot(phi), i.e. d k e = kc.
+      const double e_tip = kc / (dim * k);
+      eps_new.setConstant(e_tip);
+      dq = (eps - eps_new).norm();
+    } else {
+      const double dgamma = eps_hat.norm() + k * tr - kc;
+      if (dgamma <= 0) {  // inside the cone: elastic
+        if (vc == 0) return;
+        eps_new = eps;  // only the volume given back
+        dq = 0;
+      } else {
+        eps_new = eps - dgamma / eps_hat.norm() * eps_hat;
+        dq = dgamma;
+      }
+    }
+    s.sigma = eps_new.array().exp();
+    F = s.U * s.sigma.asDiagonal() * s.V.transpose();
+    plastic += dq;
+    // v_c += tr(eps_trial) - tr(eps_new): at the tip the volume beyond it is stored; inside or on
+    // the cone the trace of the corrected strain is kept, so v_c is all given back (exactly 0).
+    if (volume_correction) gain = at_tip ? std::max(0.0, vc + eps_trial.sum() - eps_new.sum()) : 0.0;
+  }
+  /// The state as stored: v_c in slot 1 when the option is on and the span has it (a one-slot
+  /// span, as tests pass, projects as if v_c = 0 and discards the new v_c).
+  void project(Mat<dim>& F, StateOut s) const {
+    if (volume_correction && s.size() > 1) return project(F, s[0], s[1]);
+    double gain = 0;
+    project(F, s[0], gain);
+  }
+
+  double energy(const Mat<dim>& F, StateIn /*state*/) const {
+    const Vec<dim> eps = svd_rotations<dim>(F).sigma.array().log();
+    const double tr = eps.sum();
+    return mu * eps.squaredNorm() + 0.5 * lambda * tr * tr;
+  }
+  double wave_speed() const { return std::sqrt((lambda + 2 * mu) / density); }
+
+  /// The elastic (Hencky) tangent at fixed plastic state: p_i = (2 mu eps_i + lambda tr eps) / sigma_i.
+  Vec<dim> principal_piola(const Vec<dim>& sigma, StateIn /*state*/) const {
+    return principal_kirchhoff(Vec<dim>(sigma.array().log())).cwiseQuotient(sigma);
+  }
+  Mat<dim> principal_piola_derivative(const Vec<dim>& sigma, StateIn s) const {
+    const Vec<dim> p = principal_piola(sigma, s), inv = sigma.cwiseInverse();
+    Mat<dim> H = lambda * inv * inv.transpose();
+    H.diagonal() = ((2 * mu + lambda) * inv.cwiseAbs2() - p.cwiseProduct(inv)).eval();
+    return H;
+  }
+  Mat<dim> stress_differential(const Mat<dim>& F, StateIn s, const Mat<dim>& dF, bool project_psd = false) const {
+    return firn::stress_differential(*this, F, s, dF, project_psd);
+  }
+};
+
+}  // namespace firn

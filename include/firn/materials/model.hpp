@@ -1,0 +1,194 @@
+// What a material model is (see docs/ARCHITECTURE.md, "Adding a material model").
+//
+// A model is a plain struct template `template <int dim> struct M` in its own header under
+// include/firn/materials/, listed once in registry.hpp. It declares, next to its physics:
+//
+//   static constexpr const char* name;              its scene name ([materials.X] model = name)
+//   static std::vector<Parameter> parameters();    its keys, defaults and allowed ranges (the
+//                                                  scene reader reads and checks them; `density`
+//                                                  is required of every model)
+//   static M from(const ParameterValues&);         the model built from those values
+//   static constexpr bool allows_inversion;        may J = det F be <= 0 (else a blown-up step)
+//   double density;                                kg/m^3 (mass of the seeded particles)
+//   Mat kirchhoff(F, grad_v, StateIn) const;       Kirchhoff stress tau = P F^T = J sigma
+//   double energy(F, StateIn) const;               strain energy density per reference volume
+//   double wave_speed() const;                     elastic wave speed, for the CFL condition
+//   Vec principal_piola(sigma, StateIn) const;     P in principal form: P = U diag(p) V^T for
+//   Mat principal_piola_derivative(sigma, StateIn) F = U diag(sigma) V^T, and dp_i/dsigma_j;
+//                                                  stress_differential() below builds dP from them
+// only if it changes F after the update (plasticity, the fluid's volumetric reset):
+//   void project(Mat& F, StateOut) const;          return mapping after the F update
+// and only if it has per-particle state (plastic models):
+//   int state_width() const;                       doubles of state per particle
+//   void initial_state(double* s) const;           their values at creation
+//   std::vector<Dataset> datasets() const;         output datasets derived from the state
+//   double dataset_value(int k, StateIn) const;    dataset k's value for one particle
+// The free functions below supply the elastic defaults (no state, identity projection, no
+// datasets), so an elastic model writes none of these.
+//
+// The kernels are instantiated per model (no virtual call per particle): the transfer loops
+// dispatch once per run of particles of one material.
+#pragma once
+
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <type_traits>
+#include <utility>
+#include <vector>
+
+#include "firn/math.hpp"
+#include "firn/materials/parameters.hpp"
+
+namespace firn {
+
+/// A particle's model state: `size` doubles (the width the particles store, which may be more
+/// than the model's own state_width when another material of the scene needs more). A single
+/// double converts to a one-slot span, for tests and tools.
+template <class T>
+class StateSpan {
+ public:
+  StateSpan() = default;
+  StateSpan(T* data, int size) : data_(data), size_(size) {}
+  StateSpan(T& one) : data_(&one), size_(1) {}  // NOLINT: implicit on purpose (see above)
+  template <class U, class = std::enable_if_t<std::is_convertible_v<U*, T*>>>
+  StateSpan(StateSpan<U> s) : data_(s.data()), size_(s.size()) {}  // NOLINT: mutable -> const
+
+  T& operator[](int i) const { return data_[i]; }
+  T* data() const { return data_; }
+  int size() const { return size_; }
+
+ private:
+  T* data_ = nullptr;
+  int size_ = 0;
+};
+using StateIn = StateSpan<const double>;
+using StateOut = StateSpan<double>;
+
+/// A per-particle output dataset derived from a model's state; `neutral` is its value on the
+/// particles of materials that do not have it.
+struct Dataset {
+  const char* name;
+  double neutral;
+};
+
+struct Lame {
+  double mu, lambda;
+};
+inline Lame lame_parameters(double youngs_modulus, double poisson_ratio) {
+  const double E = youngs_modulus, nu = poisson_ratio;
+  return {E / (2 * (1 + nu)), E * nu / ((1 + nu) * (1 - 2 * nu))};
+}
+/// mu and lambda from a model's youngs_modulus and poisson_ratio parameters.
+inline Lame lame_parameters(const ParameterValues& p) {
+  return lame_parameters(p.get("youngs_modulus"), p.get("poisson_ratio"));
+}
+
+// --- The defaults of the optional members -----------------------------------------------------
+
+namespace detail {
+template <class M, class = void>
+struct has_state : std::false_type {};
+template <class M>
+struct has_state<M, std::void_t<decltype(std::declval<const M&>().state_width())>> : std::true_type {};
+template <class M, int dim, class = void>
+struct has_project : std::false_type {};
+template <class M, int dim>
+struct has_project<M, dim,
+                   std::void_t<decltype(std::declval<const M&>().project(std::declval<Mat<dim>&>(), StateOut()))>>
+    : std::true_type {};
+}  // namespace detail
+
+template <class M>
+int state_width(const M& m) {
+  if constexpr (detail::has_state<M>::value)
+    return m.state_width();
+  else
+    return (void)m, 0;
+}
+template <class M>
+void initial_state(const M& m, double* s) {
+  if constexpr (detail::has_state<M>::value)
+    m.initial_state(s);
+  else
+    (void)m, (void)s;
+}
+/// The return mapping after the F update: identity unless the model has one.
+template <class M, int dim>
+inline void project(const M& m, Mat<dim>& F, StateOut s) {
+  if constexpr (detail::has_project<M, dim>::value)
+    m.project(F, s);
+  else
+    (void)m, (void)F, (void)s;
+}
+template <class M>
+std::vector<Dataset> datasets(const M& m) {
+  if constexpr (detail::has_state<M>::value)
+    return m.datasets();
+  else
+    return (void)m, std::vector<Dataset>{};
+}
+
+/// Dataset k of datasets(m) for one particle's state.
+template <class M>
+double model_dataset(const M& m, int k, StateIn s) {
+  if constexpr (detail::has_state<M>::value)
+    return m.dataset_value(k, s);
+  else
+    return (void)m, (void)k, (void)s, 0.0;
+}
+
+/// First Piola-Kirchhoff stress from any model's Kirchhoff stress: P = tau F^-T.
+template <class Model, int dim>
+Mat<dim> first_piola(const Model& m, const Mat<dim>& F, StateIn s = StateIn()) {
+  return m.kirchhoff(F, Mat<dim>::Zero(), s) * F.inverse().transpose();
+}
+
+/// The differential dP of P(F) at F in direction dF, for an isotropic model given by its
+/// principal stresses p(sigma) and their derivatives H = dp/dsigma (the model's state held
+/// fixed). With F = U diag(sigma) V^T and dF^ = U^T dF V (Irving et al. 2004; Stomakhin et al.
+/// 2012, supplement):
+///   dP^_ii = sum_j H_ij dF^_jj,
+///   [dP^_ij, dP^_ji] = [[(a+b)/2, (a-b)/2], [(a-b)/2, (a+b)/2]] [dF^_ij, dF^_ji]  (i < j),
+///   a = (p_i - p_j) / (sigma_i - sigma_j),  b = (p_i + p_j) / (sigma_i + sigma_j),
+/// and dP = U dP^ V^T. For sigma_i -> sigma_j, a -> H_ii - H_ij (p is the gradient of a
+/// symmetric function). `project_psd` clamps the eigenvalues of H and of each 2x2 block
+/// (a and b) at zero: the positive semi-definite tangent a Newton solve needs far from rest.
+template <class Model, int dim>
+Mat<dim> stress_differential(const Model& m, const Mat<dim>& F, StateIn s, const Mat<dim>& dF,
+                             bool project_psd = false) {
+  const SVD<dim> svd = svd_rotations<dim>(F);
+  const Vec<dim>& sigma = svd.sigma;
+  const Vec<dim> p = m.principal_piola(sigma, s);
+  const Mat<dim> H0 = m.principal_piola_derivative(sigma, s);
+  Mat<dim> H = H0;
+  if (project_psd) {
+    const Eigen::SelfAdjointEigenSolver<Mat<dim>> eig(0.5 * (H0 + H0.transpose()));
+    H = eig.eigenvectors() * eig.eigenvalues().cwiseMax(0.0).asDiagonal() * eig.eigenvectors().transpose();
+  }
+  const Mat<dim> dFh = svd.U.transpose() * dF * svd.V;
+  Mat<dim> dPh = Mat<dim>::Zero();
+  dPh.diagonal() = H * dFh.diagonal();
+  for (int i = 0; i < dim; ++i)
+    for (int j = i + 1; j < dim; ++j) {
+      const double scale = std::abs(sigma(i)) + std::abs(sigma(j)) + 1e-300;
+      const double diff = sigma(i) - sigma(j), sum = sigma(i) + sigma(j);
+      double a = std::abs(diff) > 1e-8 * scale ? (p(i) - p(j)) / diff : H0(i, i) - H0(i, j);
+      double b = (p(i) + p(j)) / (std::abs(sum) > 1e-8 * scale ? sum : std::copysign(1e-8 * scale, sum));
+      if (project_psd) a = std::max(a, 0.0), b = std::max(b, 0.0);
+      dPh(i, j) = 0.5 * (a + b) * dFh(i, j) + 0.5 * (a - b) * dFh(j, i);
+      dPh(j, i) = 0.5 * (a - b) * dFh(i, j) + 0.5 * (a + b) * dFh(j, i);
+    }
+  return svd.U * dPh * svd.V.transpose();
+}
+
+/// Product of the entries of v other than i (and j): J / sigma_i without dividing by sigma_i.
+template <int dim>
+double product_except(const Vec<dim>& v, int i, int j = -1) {
+  double r = 1;
+  for (int k = 0; k < dim; ++k)
+    if (k != i && k != j) r *= v(k);
+  return r;
+}
+
+}  // namespace firn
