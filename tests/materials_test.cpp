@@ -1,5 +1,6 @@
-// Unit tests of include/firn/materials.hpp: the constitutive models NeoHookean, FixedCorotated
-// and Fluid in 2-D and 3-D, lame_parameters, make_material and wave_speed.
+// Unit tests of the elastic and fluid models (include/firn/materials/): NeoHookean,
+// FixedCorotated, Hencky and Fluid in 2-D and 3-D, lame_parameters, make_material and
+// wave_speed. The stress differential of every model: material_registry_test.cpp.
 //
 // Parameters: E = 1e5 Pa, nu = 0.3 (mu = 38461.5, lambda = 57692.3), rho = 1000 kg/m^3 for the
 // solids; K = 2e5 Pa, gamma = 7 for the fluid. Stresses are O(1e3..1e5) Pa, so every
@@ -17,6 +18,7 @@ namespace {
 
 using firn::FixedCorotated;
 using firn::Fluid;
+using firn::Hencky;
 using firn::Mat;
 using firn::test::random_matrix;
 using firn::test::random_rotation;
@@ -67,7 +69,7 @@ Mat<dim> random_F_near_identity(std::mt19937& rng) {
 template <class M>
 class ModelTest : public ::testing::Test {};
 using Models = ::testing::Types<NeoHookean<2>, NeoHookean<3>, FixedCorotated<2>, FixedCorotated<3>,
-                                Fluid<2>, Fluid<3>>;
+                                Fluid<2>, Fluid<3>, Hencky<2>, Hencky<3>>;
 TYPED_TEST_SUITE(ModelTest, Models);
 
 // (1) The reference configuration is stress- and energy-free.
@@ -151,7 +153,8 @@ TYPED_TEST(ModelTest, WaveSpeed) {
 // (5) Small-strain limit of the solids: F = I + eps, eps symmetric, |eps| << 1:
 //   tau = lambda tr(eps) I + 2 mu eps + O(|eps|^2).
 // Second-order terms, to leading order: NeoHookean mu eps^2 - lambda/2 tr(eps^2) I;
-// FixedCorotated 2 mu eps^2 + lambda (3/2 tr(eps)^2 - 1/2 tr(eps^2)) I. With tr(eps)^2 <=
+// FixedCorotated 2 mu eps^2 + lambda (3/2 tr(eps)^2 - 1/2 tr(eps^2)) I; Hencky (log(1 + e) = e -
+// e^2/2 + ...) -mu eps^2 - lambda/2 tr(eps^2) I. With tr(eps)^2 <=
 // d |eps|^2 and |I|_F = sqrt(d), both are below (2 mu + 5 sqrt(3) lambda) |eps|_F^2 <
 // 10 (lambda + 2 mu) |eps|_F^2, the bound checked; it is also checked that halving eps quarters
 // the error (second order). A wrong linear coefficient (e.g. mu instead of 2 mu) would leave an
@@ -159,7 +162,8 @@ TYPED_TEST(ModelTest, WaveSpeed) {
 // err / ((lambda + 2 mu) |eps|^2) <= 0.3 for NeoHookean, <= 3 for FixedCorotated).
 template <class M>
 class SolidTest : public ::testing::Test {};
-using Solids = ::testing::Types<NeoHookean<2>, NeoHookean<3>, FixedCorotated<2>, FixedCorotated<3>>;
+using Solids = ::testing::Types<NeoHookean<2>, NeoHookean<3>, FixedCorotated<2>, FixedCorotated<3>,
+                                Hencky<2>, Hencky<3>>;
 TYPED_TEST_SUITE(SolidTest, Solids);
 
 TYPED_TEST(SolidTest, SmallStrainLimitIsLinearElasticity) {

@@ -803,3 +803,17 @@ TEST(ScenePlastic, BadPlasticKeys) {
   expect_error(edit(kPlastic, "model = \"snow\"", "model = \"snow\"\nvolume_correction = true"),
                {"materials.snow.volume_correction", "unknown key for model \"snow\""});
 }
+
+// hencky (materials/hencky.hpp) is read like every model, from the keys its header declares.
+TEST(SceneMaterials, HenckyReadsItsOwnKeys) {
+  const firn::Scene s = parse(edit(kPlastic, "model = \"snow\"", "model = \"hencky\"\nyoungs_modulus = 2e6"));
+  EXPECT_EQ(s.materials[0].model, std::string("hencky"));
+  EXPECT_EQ(s.materials[0].get("youngs_modulus"), 2e6);
+  EXPECT_EQ(s.materials[0].get("poisson_ratio"), 0.3);  // the default
+  EXPECT_EQ(s.materials[0].density, 1000.0);
+  expect_error(edit(kPlastic, "model = \"snow\"", "model = \"hencky\"\nfriction_angle = 30.0"),
+               {"materials.snow.friction_angle", "unknown key for model \"hencky\"",
+                "allowed: model, density, youngs_modulus, poisson_ratio"});
+  expect_error(edit(kPlastic, "model = \"snow\"", "model = \"hencky\"\npoisson_ratio = 0.5"),
+               {"materials.snow.poisson_ratio", "out of range"});
+}

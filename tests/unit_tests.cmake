@@ -13,6 +13,7 @@
 #   grid_split_test balanced_split(): slabs of equal particle weight for domain.balance
 firn_unit_test(math_test ${CMAKE_CURRENT_SOURCE_DIR}/math_test.cpp)
 firn_unit_test(materials_test ${CMAKE_CURRENT_SOURCE_DIR}/materials_test.cpp)
+firn_unit_test(material_registry_test ${CMAKE_CURRENT_SOURCE_DIR}/material_registry_test.cpp)
 firn_unit_test(boundary_test ${CMAKE_CURRENT_SOURCE_DIR}/boundary_test.cpp)
 firn_unit_test(collider_test ${CMAKE_CURRENT_SOURCE_DIR}/collider_test.cpp)
 firn_unit_test(plasticity_test ${CMAKE_CURRENT_SOURCE_DIR}/plasticity_test.cpp)
