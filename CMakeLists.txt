@@ -28,7 +28,13 @@ find_package(tomlplusplus REQUIRED)
 # --- the solver library ---------------------------------------------------------------
 # Scene parsing (toml++ only) and output (MPI + HDF5 only) are libraries of their own, so they
 # can be built and tested without the solver.
-add_library(firn_scene src/scene.cpp)
+add_library(firn_scene
+  src/scene.cpp
+  src/scene_materials.cpp
+  src/scene_bodies.cpp
+  src/toml_reader.cpp
+  src/lattice.cpp
+)
 target_include_directories(firn_scene PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(firn_scene PUBLIC tomlplusplus::tomlplusplus)
 
