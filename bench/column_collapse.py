@@ -46,7 +46,6 @@ def main(argv=None):
     ap.add_argument("--out", default="/tmp/firn-column-collapse")
     ap.add_argument("--set", action="append", default=[], help="extra firn --set for every case")
     ap.add_argument("--min-thickness", type=float, default=0.0025, help="deposit threshold [m]")
-    ap.add_argument("--mpirun", default="mpirun --allow-run-as-root --oversubscribe --bind-to none")
     ap.add_argument("--no-nice", action="store_true", help="do not run firn under nice -n 5")
     ap.add_argument("--reuse", action="store_true",
                     help="evaluate the runs already in --out (same cases) instead of running them")
@@ -59,8 +58,9 @@ def main(argv=None):
     dx = 0.005 / args.refine
     run_args = types.SimpleNamespace(
         firn=firn, ranks=args.ranks, set=args.set, timeout=7200, min_thickness=args.min_thickness,
-        runout_tol=None, height_tol=None,
-        mpirun=("" if args.no_nice else "nice -n 5 ") + args.mpirun)
+        runout_tol=None, height_tol=None)
+    # mpirun and its flags: $FIRN_MPIEXEC or the tests' default (tests/firn_run.py).
+    wrapper = [] if args.no_nice else ["nice", "-n", "5"]
     os.makedirs(args.out, exist_ok=True)
 
     rows = []
@@ -71,7 +71,7 @@ def main(argv=None):
         if args.reuse:
             r = (os.path.join(args.out, f"a{case.a:g}_dx{case.dx:g}"), float("nan"))
         else:
-            r = cc.run_case(run_args, case, args.out)
+            r = cc.run_case(run_args, case, args.out, wrapper)
         if r is None:
             print(f"bench: firn failed for {case.label()}")
             return 1

@@ -2,7 +2,15 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
-# mpirun as root, oversubscribed, unbound (see ENVIRONMENT.md); a CMake list, not a string.
+# How every MPI test starts its ranks, the one place that says so: Open MPI's mpirun
+#   --allow-run-as-root  CI machines and containers run as root, which mpirun refuses otherwise
+#                        (the flag changes nothing for other users);
+#   --oversubscribe      tests ask for up to 4 ranks, more than a small machine has cores;
+#   --bind-to none       CTest runs tests side by side, and ranks bound to cores would pile onto
+#                        the same first cores.
+# A CMake list: add_test uses it as is for the GoogleTest MPI executables, and every test of this
+# directory gets it as the environment variable FIRN_MPIEXEC (joined with spaces; see the end of
+# this file), from which the Python drivers build their commands (firn_run.py).
 set(FIRN_MPIEXEC ${MPIEXEC_EXECUTABLE} --allow-run-as-root --oversubscribe --bind-to none)
 set(FIRN_PYTHON /usr/bin/python3 CACHE FILEPATH "Python with h5py and numpy for output checks")
 
@@ -21,8 +29,7 @@ function(firn_mpi_test name)
   target_link_libraries(${name} PRIVATE firn_core GTest::gtest)
   foreach(np IN LISTS ARG_RANKS)
     add_test(NAME ${name}_np${np} COMMAND ${FIRN_MPIEXEC} -n ${np} $<TARGET_FILE:${name}>)
-    set_tests_properties(${name}_np${np} PROPERTIES PROCESSORS ${np} TIMEOUT 600
-                         ENVIRONMENT "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1")
+    set_tests_properties(${name}_np${np} PROPERTIES PROCESSORS ${np} TIMEOUT 600)
   endforeach()
 endfunction()
 
@@ -35,3 +42,9 @@ include(${CMAKE_CURRENT_SOURCE_DIR}/run_tests.cmake)
 include(${CMAKE_CURRENT_SOURCE_DIR}/validation_tests.cmake)
 include(${CMAKE_CURRENT_SOURCE_DIR}/grid_tests.cmake)
 include(${CMAKE_CURRENT_SOURCE_DIR}/validation_flow_tests.cmake)
+
+# FIRN_MPIEXEC for every test added above (the Python drivers read it; see the top of this file).
+# APPEND keeps a test's own ENVIRONMENT entries.
+string(JOIN " " FIRN_MPIEXEC_STRING ${FIRN_MPIEXEC})
+get_property(firn_tests DIRECTORY PROPERTY TESTS)
+set_property(TEST ${firn_tests} APPEND PROPERTY ENVIRONMENT "FIRN_MPIEXEC=${FIRN_MPIEXEC_STRING}")

@@ -2,7 +2,7 @@
 """Granular column collapse against the published 2-D (channel) scaling laws.
 
     column_collapse.py FIRN WORKDIR [--ranks 2] [--case A[:CELLS_L0[:DX]]]... [--set KEY=VALUE]...
-                       [--runout-tol T] [--height-tol T] [--min-thickness 0.0025] [--mpirun "..."]
+                       [--runout-tol T] [--height-tol T] [--min-thickness 0.0025]
 
 Reference (the law the test checks): Lube, Huppert, Sparks & Freundt 2005, "Collapses of
 two-dimensional granular columns", Phys. Rev. E 72, 041301. Quasi-2-D channel experiments
@@ -175,13 +175,16 @@ def measure(position, dx, ppc, min_thickness=0.0025):
 
 
 # ---------------------------------------------------------------- running firn
-def run_case(args, case, workdir):
+def run_case(args, case, workdir, wrapper=()):
+    """Runs one case into WORKDIR/aA_dxDX; returns (output directory, wall seconds), or None if
+    firn failed. `wrapper` goes before mpirun (bench/column_collapse.py runs it under nice)."""
     out = os.path.join(workdir, f"a{case.a:g}_dx{case.dx:g}")
     if os.path.exists(out):
         shutil.rmtree(out)
-    cmd = args.mpirun.split() + ["-n", str(args.ranks), args.firn, SCENE, "--output", out]
+    firn_args = [SCENE, "--output", out]
     for s in case.sets() + args.set:
-        cmd += ["--set", s]
+        firn_args += ["--set", s]
+    cmd = list(wrapper) + firn_run.firn_command(args.firn, args.ranks, firn_args)
     p, wall = firn_run.run(cmd, args.timeout, env=firn_run.mpi_env(OMPI_MCA_mpi_yield_when_idle="1"))
     return (out, wall) if p.returncode == 0 else None
 
@@ -276,7 +279,6 @@ def main(argv=None):
     ap.add_argument("--min-thickness", type=float, default=0.0025, help="deposit threshold [m]")
     ap.add_argument("--runout-tol", type=float, default=None, help="default: by regime")
     ap.add_argument("--height-tol", type=float, default=None, help="default: by regime")
-    ap.add_argument("--mpirun", default="mpirun --allow-run-as-root --oversubscribe --bind-to none")
     ap.add_argument("--timeout", type=float, default=1800)
     args = ap.parse_args(argv)
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Dam break: the surge front against Martin & Moyce (1952), n^2 = 2.
 
-    dam_break.py FIRN SCENE WORKDIR [--ranks N] [--mpiexec MPIRUN] [--cell-size DX] [--set KEY=VALUE]...
+    dam_break.py FIRN SCENE WORKDIR [--ranks N] [--cell-size DX] [--set KEY=VALUE]...
                  [--no-check] [--quiet]
 
 Runs SCENE (inputs/dam_break.toml: a water column a = 0.1 m wide and 2a high against the left
@@ -79,12 +79,12 @@ K_STRAY = 3
 
 
 def run_firn(args, out):
-    cmd = [args.mpiexec, "--allow-run-as-root", "--oversubscribe", "--bind-to", "none", "-n", str(args.ranks),
-           args.firn, args.scene, "--output", out,
-           "--set", f"domain.cell_size={args.cell_size}",
-           "--set", f"time.end={args.end}",
-           "--set", f"output.interval={args.interval}",
-           "--set", "output.progress_seconds=1000"]
+    cmd = firn_run.firn_command(args.firn, args.ranks, [
+        args.scene, "--output", out,
+        "--set", f"domain.cell_size={args.cell_size}",
+        "--set", f"time.end={args.end}",
+        "--set", f"output.interval={args.interval}",
+        "--set", "output.progress_seconds=1000"])
     for s in args.set or []:
         cmd += ["--set", s]
     firn_run.run_or_exit(cmd, timeout=1800)
@@ -133,7 +133,6 @@ def main():
     ap.add_argument("scene")
     ap.add_argument("workdir")
     ap.add_argument("--ranks", type=int, default=2)
-    ap.add_argument("--mpiexec", default="mpirun", help="Open MPI's mpirun (CTest passes MPIEXEC_EXECUTABLE)")
     ap.add_argument("--cell-size", type=float, default=0.00625, help="dx [m]; a/16 by default")
     ap.add_argument("--end", type=float, default=0.24, help="time.end [s] (T = 3.36)")
     ap.add_argument("--interval", type=float, default=0.005)

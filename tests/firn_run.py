@@ -1,15 +1,48 @@
-"""Running the firn command from the Python validation drivers: mpirun's environment as root,
-the command echoed with its exit status and wall time, the summary line, and the tail of a
-failed run's output."""
+"""Running the firn command from the Python test drivers: the one way they start firn under
+mpirun (firn_command, mpi_env), the command echoed with its exit status and wall time, the
+summary line, and the tail of a failed run's output.
+
+Which mpirun, and with which flags, comes from the environment variable FIRN_MPIEXEC (a command
+line, split like a shell would): CTest sets it on every test to the FIRN_MPIEXEC list of
+tests/CMakeLists.txt, so the Python drivers start their ranks exactly as the GoogleTest MPI tests
+do. Run by hand without it, a driver uses `mpirun --oversubscribe --bind-to none`
+(--oversubscribe: tests may ask for more ranks than the machine has cores; --bind-to none:
+ranks pinned to cores would stack onto the same ones when several tests share the machine),
+plus --allow-run-as-root when run as root (Open MPI refuses root otherwise; containers and CI
+machines often are root).
+"""
 import os
+import shlex
 import subprocess
 import sys
 import time
 
 
+def is_root():
+    return hasattr(os, "geteuid") and os.geteuid() == 0
+
+
+def mpiexec():
+    """mpirun and its flags, as a list: $FIRN_MPIEXEC, or the default described above."""
+    configured = os.environ.get("FIRN_MPIEXEC", "").strip()
+    if configured:
+        return shlex.split(configured)
+    return ["mpirun", "--oversubscribe", "--bind-to", "none"] + (["--allow-run-as-root"] if is_root() else [])
+
+
+def firn_command(firn, ranks, args):
+    """The command that runs `firn *args` on `ranks` MPI ranks."""
+    return mpiexec() + ["-n", str(ranks), firn] + [str(a) for a in args]
+
+
 def mpi_env(**extra):
-    """The environment mpirun needs as root (see ENVIRONMENT.md), plus `extra`."""
-    return dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", **extra)
+    """The environment for firn_command: this one, plus Open MPI's permission to run as root when
+    we are root (the same as --allow-run-as-root, for an FIRN_MPIEXEC without that flag), plus
+    `extra`."""
+    env = dict(os.environ, **extra)
+    if is_root():
+        env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    return env
 
 
 def run(cmd, timeout, env=None):

@@ -48,15 +48,15 @@ import xml.etree.ElementTree as ET
 import h5py
 import numpy as np
 
+import firn_run
+
 CHECK_GRID = re.compile(r"^grid (\d+(?: x \d+)*) nodes \(\d+, including (\d+) padding node\(s\) per side\), "
                         r"cell size ([0-9.eE+-]+) m$", re.M)
 
 
 def mpirun(firn, scene, ranks, extra, cwd):
-    cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "--bind-to", "none", "-n", str(ranks), firn, scene]
-    cmd += extra
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
-    p = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+    cmd = firn_run.firn_command(firn, ranks, [scene] + extra)
+    p = subprocess.run(cmd, cwd=cwd, env=firn_run.mpi_env(), capture_output=True, text=True, timeout=600)
     print("$", " ".join(cmd), "->", p.returncode)
     if p.returncode != 0:
         print("--- stdout\n" + p.stdout[-3000:] + "\n--- stderr\n" + p.stderr[-3000:])

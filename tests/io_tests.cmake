@@ -22,8 +22,7 @@ foreach(np 1 3 4)
   firn_io_expected_particles(${np} n_total)
   add_test(NAME io_test_np${np} COMMAND ${FIRN_MPIEXEC} -n ${np} $<TARGET_FILE:io_test> ${outdir})
   set_tests_properties(io_test_np${np} PROPERTIES
-    PROCESSORS ${np} TIMEOUT 300 FIXTURES_SETUP io_output_np${np}
-    ENVIRONMENT "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1")
+    PROCESSORS ${np} TIMEOUT 300 FIXTURES_SETUP io_output_np${np})
   add_test(NAME io_check_np${np}
     COMMAND ${FIRN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_output.py ${outdir}/2d ${outdir}/3d
             --expect-particles ${n_total} --expect-frames 2)

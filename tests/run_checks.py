@@ -26,16 +26,15 @@ import numpy as np
 HERE = os.path.dirname(os.path.realpath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "postprocess"))
 import firn_frames  # noqa: E402
+import firn_run  # noqa: E402
 
 SUMMARY = re.compile(r"^summary: steps=(\d+) particles=(\d+) stepping_seconds=([0-9.eE+-]+) "
                      r"particle_steps_per_second=([0-9.eE+-]+)$", re.M)
 
 
 def run(args, ranks, extra, cwd):
-    cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "--bind-to", "none", "-n", str(ranks),
-           args.firn, args.scene] + extra
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
-    p = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+    cmd = firn_run.firn_command(args.firn, ranks, [args.scene] + extra)
+    p = subprocess.run(cmd, cwd=cwd, env=firn_run.mpi_env(), capture_output=True, text=True, timeout=600)
     print("$", " ".join(cmd), "->", p.returncode)
     return p
 
@@ -151,10 +150,10 @@ def check_signal(args, work):
     import signal
     import time
     out = os.path.join(work, "out")
-    cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "--bind-to", "none", "-n", str(args.ranks),
-           args.firn, args.scene, "--output", out, "--set", "time.end=1000.0", "--set", "output.interval=0.5"]
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
-    p = subprocess.Popen(cmd, cwd=work, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    cmd = firn_run.firn_command(args.firn, args.ranks, [args.scene, "--output", out, "--set", "time.end=1000.0",
+                                                       "--set", "output.interval=0.5"])
+    p = subprocess.Popen(cmd, cwd=work, env=firn_run.mpi_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
     deadline = time.time() + 120
     while not os.path.exists(os.path.join(out, "particles_000002.h5")) and time.time() < deadline:
         time.sleep(0.2)

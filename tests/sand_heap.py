@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Sand heap: the deposit's slope angle against the Drucker-Prager friction angle.
 
-    sand_heap.py FIRN SCENE WORKDIR [--ranks N] [--mpiexec MPIRUN] [--phi 20 35]
+    sand_heap.py FIRN SCENE WORKDIR [--ranks N] [--phi 20 35]
                  [--cell-size DX] [--set KEY=VALUE]... [--no-check]
 
 Runs SCENE (inputs/sand_heap_floor.toml: a sand column 0.1 m wide and 0.2 m high collapsing on
@@ -94,10 +94,10 @@ def surface_angle(frame, dx):
 
 
 def run_firn(args, phi, out):
-    cmd = [args.mpiexec, "--allow-run-as-root", "--oversubscribe", "--bind-to", "none", "-n", str(args.ranks),
-           args.firn, args.scene, "--output", out,
-           "--set", f"materials.sand.friction_angle={phi}",
-           "--set", "output.progress_seconds=1000"]
+    cmd = firn_run.firn_command(args.firn, args.ranks, [
+        args.scene, "--output", out,
+        "--set", f"materials.sand.friction_angle={phi}",
+        "--set", "output.progress_seconds=1000"])
     if args.cell_size:
         cmd += ["--set", f"domain.cell_size={args.cell_size}"]
     for s in args.set or []:
@@ -127,7 +127,6 @@ def main():
     ap.add_argument("scene")
     ap.add_argument("workdir")
     ap.add_argument("--ranks", type=int, default=2)
-    ap.add_argument("--mpiexec", default="mpirun", help="Open MPI's mpirun (CTest passes MPIEXEC_EXECUTABLE)")
     ap.add_argument("--phi", type=float, nargs="+", default=[20.0, 35.0], help="friction angles [deg]")
     ap.add_argument("--cell-size", type=float, default=None, help="dx [m]; the scene's (5 mm) by default")
     ap.add_argument("--set", action="append", help="extra firn --set (e.g. to see the test fail)")

@@ -6,8 +6,7 @@ set(FIRN_INPUTS ${CMAKE_CURRENT_SOURCE_DIR}/../inputs)
 # Dam break: surge front against Martin & Moyce (1952), n^2 = 2, dx = a/16.
 add_test(NAME validation_dam_break_np2
          COMMAND ${FIRN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/dam_break.py $<TARGET_FILE:firn>
-                 ${FIRN_INPUTS}/dam_break.toml ${CMAKE_CURRENT_BINARY_DIR}/validation_dam_break_np2 --ranks 2
-                 --mpiexec ${MPIEXEC_EXECUTABLE})
+                 ${FIRN_INPUTS}/dam_break.toml ${CMAKE_CURRENT_BINARY_DIR}/validation_dam_break_np2 --ranks 2)
 set_tests_properties(validation_dam_break_np2 PROPERTIES PROCESSORS 2 TIMEOUT 600)
 
 # Sand heap: the flank's slope angle for friction angles 20 and 35 deg against the 2-D
@@ -15,5 +14,5 @@ set_tests_properties(validation_dam_break_np2 PROPERTIES PROCESSORS 2 TIMEOUT 60
 add_test(NAME validation_sand_heap_np2
          COMMAND ${FIRN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/sand_heap.py $<TARGET_FILE:firn>
                  ${FIRN_INPUTS}/sand_heap_floor.toml ${CMAKE_CURRENT_BINARY_DIR}/validation_sand_heap_np2 --ranks 2
-                 --mpiexec ${MPIEXEC_EXECUTABLE} --phi 20 35)
+                 --phi 20 35)
 set_tests_properties(validation_sand_heap_np2 PROPERTIES PROCESSORS 2 TIMEOUT 600)
