@@ -1,6 +1,9 @@
-// Allowed values of a number: an interval, open or closed at each end. Used by the scene reader
-// and by each material model to declare its parameters' ranges. No toml++ here: the material
-// headers include it.
+// The allowed values of a numeric parameter, and how to say them in a message.
+//
+// A Range is an interval, open or closed at each end; contains() tells whether a value is allowed
+// and describe() writes the rule for an error message ("0 < cfl <= 1", "density > 0"). The scene
+// reader (toml_reader.hpp) checks every number it reads against one, so a parameter's declaration
+// can carry its range. Header-only and free of toml++, so any header may include it.
 #pragma once
 
 #include <charconv>
@@ -18,9 +21,12 @@ inline std::string format_number(double x) {
   return std::string(buf, r.ptr);
 }
 
-/// Infinite and NaN values are never allowed (TOML can spell them, no scene means them).
+/// Allowed values of a number: an interval, open or closed at each end. Infinite and NaN values
+/// are never allowed (TOML can spell them, no scene means them).
+/// An aggregate: Range{2, 3} is [2, 3], Range{0, 1, false, true} is (0, 1],
+/// Range{1, std::numeric_limits<double>::infinity()} is x >= 1.
 struct Range {
-  static constexpr double inf = std::numeric_limits<double>::infinity();
+  static constexpr double inf = std::numeric_limits<double>::infinity();  // for open upper ends
   double lo = -inf, hi = inf;
   bool lo_closed = true, hi_closed = true;
 
@@ -39,7 +45,9 @@ struct Range {
   }
 };
 
-inline Range positive() { return {0, Range::inf, false, true}; }
-inline Range non_negative() { return {0, Range::inf, true, true}; }
+/// x > 0.
+constexpr Range positive() { return {0, std::numeric_limits<double>::infinity(), false, true}; }
+/// x >= 0.
+constexpr Range non_negative() { return {0, std::numeric_limits<double>::infinity(), true, true}; }
 
 }  // namespace firn

@@ -1,0 +1,87 @@
+// The [materials.NAME] tables of a scene (read_materials): the model's name, then the keys the
+// model declares in its own header (materials/registry.hpp lists the models), with their
+// defaults and ranges; and a body's reference to a material by name (material_index).
+#include "scene_sections.hpp"
+
+#include "firn/materials/registry.hpp"
+
+#include <algorithm>
+#include <limits>
+#include <utility>
+
+namespace firn {
+
+namespace {
+
+using Names = std::vector<std::string>;
+
+/// A material's model, then the model's own keys (materials/registry.hpp): defaults, ranges and
+/// the allowed keys all come from the model's parameters().
+MaterialSpec read_material(const TomlReader& c, const std::string& name, const toml::table& t) {
+  const std::string p = "materials." + name;
+  Names model_names;
+  for (const ModelInfo& m : material_models()) model_names.push_back(m.name);
+  const ModelInfo& model = material_models()[c.one_of(t, "model", p, model_names, std::nullopt)];
+  MaterialSpec m;
+  m.name = name;
+  m.model = model.name;
+  // Keys of another model are errors rather than ignored: a bulk_modulus on a solid is a typo or
+  // a misunderstanding, and silently dropping it would run a different material than intended.
+  Names keys{"model"};
+  for (const Parameter& k : model.parameters) keys.push_back(k.key);
+  c.check_keys(t, p, keys, "unknown key for model \"" + model.name + "\"");
+  for (const Parameter& k : model.parameters) {
+    if (k.kind == Parameter::Kind::boolean)
+      m.values.set(k.key, c.boolean(t, k.key, p, k.default_value != 0) ? 1.0 : 0.0);
+    else if (!t.contains(k.key))
+      m.values.set(k.key, k.default_value);  // a default need not lie in the range (max_hardening = inf)
+    else
+      m.values.set(k.key, c.number(t, k.key, p, k.default_value, k.allowed));
+  }
+  m.density = m.values.get("density");
+  return m;
+}
+
+/// Where an entry was written, for keeping file order (toml++ tables are sorted by key).
+/// Entries from the file come first, in file order; entries made by --set after them.
+std::pair<int, toml::source_position> written_at(const toml::key& key, const std::string& file) {
+  const toml::source_region& r = key.source();
+  if (r.begin.line > 0 && r.path && *r.path == file) return {0, r.begin};
+  return {1, {}};
+}
+
+}  // namespace
+
+std::vector<MaterialSpec> read_materials(const TomlReader& c, const std::string& file) {
+  const toml::table& mats = *c.table(c.root(), "materials", "", true);
+  if (mats.empty())
+    c.fail(&mats, "materials", "no materials defined (allowed: at least one [materials.NAME] table)");
+  std::vector<std::pair<const toml::key*, const toml::node*>> entries;
+  for (auto&& [key, node] : mats) entries.emplace_back(&key, &node);
+  std::stable_sort(entries.begin(), entries.end(), [&](const auto& a, const auto& b) {
+    return written_at(*a.first, file) < written_at(*b.first, file);
+  });
+  std::vector<MaterialSpec> out;
+  for (const auto& [key, node] : entries) {
+    const std::string name(key->str());
+    const std::string p = "materials." + name;
+    const toml::table* t = node->as_table();
+    if (!t) c.fail(node, p, show(*node) + " is " + kind(*node) + ", expected a table ([" + p + "])");
+    out.push_back(read_material(c, name, *t));
+  }
+  return out;
+}
+
+int material_index(const TomlReader& c, const toml::table& t, const std::string& path,
+                   const std::vector<MaterialSpec>& materials) {
+  const std::string name = c.string(t, "material", path, std::nullopt);
+  Names names;
+  for (std::size_t i = 0; i < materials.size(); ++i) {
+    if (materials[i].name == name) return static_cast<int>(i);
+    names.push_back(materials[i].name);
+  }
+  c.fail(t.get("material"), join(path, "material"),
+         show(*t.get("material")) + " is not a defined material (allowed: " + list(names) + ")");
+}
+
+}  // namespace firn
