@@ -2,7 +2,7 @@
 
 #include <algorithm>
 
-#include "firn/check.hpp"
+#include "firn/check_petsc.hpp"
 
 namespace firn {
 

@@ -2,7 +2,7 @@
 
 #include <petsclog.h>
 
-#include "firn/check.hpp"
+#include "firn/check_petsc.hpp"
 
 namespace firn {
 namespace {

@@ -8,6 +8,8 @@
 // others hanging in the next collective call.
 #include "firn/io.hpp"
 
+#include "firn/check.hpp"
+
 #include <hdf5.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -37,28 +39,19 @@ namespace fs = std::filesystem;
 // ---------------------------------------------------------------------------------------
 // MPI helpers
 
-void check_mpi(int rc, const char* call, const std::string& context) {
-  if (rc == MPI_SUCCESS) return;
-  char text[MPI_MAX_ERROR_STRING];
-  int len = 0;
-  MPI_Error_string(rc, text, &len);
-  throw std::runtime_error(context + ": " + call + " failed: " + std::string(text, len));
-}
-
 int comm_rank(MPI_Comm comm) {
   int rank = 0;
-  check_mpi(MPI_Comm_rank(comm, &rank), "MPI_Comm_rank", "firn::Output");
+  FIRN_MPI_IN("firn::Output", MPI_Comm_rank(comm, &rank));
   return rank;
 }
 
 /// Broadcasts `text` from `root` (length first, so other ranks need not know it).
 std::string bcast_string(MPI_Comm comm, std::string text, int root, const std::string& context) {
   unsigned long long len = text.size();
-  check_mpi(MPI_Bcast(&len, 1, MPI_UNSIGNED_LONG_LONG, root, comm), "MPI_Bcast", context);
+  FIRN_MPI_IN(context, MPI_Bcast(&len, 1, MPI_UNSIGNED_LONG_LONG, root, comm));
   text.resize(len);
   if (len > 0) {
-    check_mpi(MPI_Bcast(text.data(), static_cast<int>(len), MPI_CHAR, root, comm), "MPI_Bcast",
-              context);
+    FIRN_MPI_IN(context, MPI_Bcast(text.data(), static_cast<int>(len), MPI_CHAR, root, comm));
   }
   return text;
 }
@@ -69,7 +62,7 @@ void agree_or_throw(MPI_Comm comm, const std::string& local_error, const std::st
   const int rank = comm_rank(comm);
   int mine = local_error.empty() ? INT_MAX : rank;
   int first = INT_MAX;
-  check_mpi(MPI_Allreduce(&mine, &first, 1, MPI_INT, MPI_MIN, comm), "MPI_Allreduce", context);
+  FIRN_MPI_IN(context, MPI_Allreduce(&mine, &first, 1, MPI_INT, MPI_MIN, comm));
   if (first == INT_MAX) return;
   std::string message = bcast_string(comm, local_error, first, context);
   if (first != 0) message += " (on rank " + std::to_string(first) + ")";
@@ -110,7 +103,7 @@ void publish(MPI_Comm comm, const std::string& write_error, const fs::path& tmp,
     if (rank == 0) std::remove(tmp.c_str());  // best effort: a partial file is useless
     throw;
   }
-  check_mpi(MPI_Barrier(comm), "MPI_Barrier", file);
+  FIRN_MPI_IN(file, MPI_Barrier(comm));
   std::string error;
   if (rank == 0) {
     error = capture_error([&] {
@@ -692,11 +685,9 @@ void Output::write_particles(int frame, long step, double time, std::size_t n_lo
 
   // 2. This rank's rows: offset = sum of n_local over lower ranks.
   unsigned long long local = n_local, offset = 0, total = 0;
-  check_mpi(MPI_Exscan(&local, &offset, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, comm_), "MPI_Exscan",
-            file);
+  FIRN_MPI_IN(file, MPI_Exscan(&local, &offset, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, comm_));
   if (rank_ == 0) offset = 0;  // MPI leaves rank 0's Exscan result undefined
-  check_mpi(MPI_Allreduce(&local, &total, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, comm_),
-            "MPI_Allreduce", file);
+  FIRN_MPI_IN(file, MPI_Allreduce(&local, &total, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, comm_));
   const Slab slab{offset, local, total};
 
   // 3. Collective write under the temporary name. HDF5 failures here are normally
@@ -782,8 +773,7 @@ void Output::write_grid(int frame, long step, double time, const GridBlock& bloc
                                  : validate_grid_block(block, dim_, file);
   agree_on_signature(comm_, error, grid_signature(frame, step, time, block), file);
   unsigned long long local = block.size[0] * block.size[1] * block.size[2], total = 0;
-  check_mpi(MPI_Allreduce(&local, &total, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, comm_),
-            "MPI_Allreduce", file);
+  FIRN_MPI_IN(file, MPI_Allreduce(&local, &total, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, comm_));
   if (total != block.nodes[0] * block.nodes[1] * block.nodes[2]) {
     throw std::runtime_error(file + ": the ranks' node boxes hold " + std::to_string(total) +
                              " nodes, the grid has " +

@@ -13,7 +13,7 @@
 #include <string>
 #include <vector>
 
-#include "firn/check.hpp"
+#include "firn/check_petsc.hpp"
 #include "firn/io.hpp"
 #include "firn/scene.hpp"
 #include "firn/simulation.hpp"

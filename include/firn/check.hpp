@@ -1,9 +1,12 @@
-// Checked PETSc and MPI calls: a failure becomes a C++ exception that names the call, the
-// source line and the rank, so it surfaces in main() and the run stops with a clear message.
+// Checked MPI calls and Firn's run-failure types. A failed call becomes a C++ exception that
+// names the call, so it surfaces in main() and the run stops with a clear message.
+//
+// This header needs MPI only, so the output library (MPI + HDF5) uses it too. The PETSc
+// counterpart, FIRN_PETSC, is in firn/check_petsc.hpp; code built against PETSc gets it from
+// this header as well, so that one include serves the solver.
 #pragma once
 
 #include <mpi.h>
-#include <petscsys.h>
 
 #include <stdexcept>
 #include <string>
@@ -23,35 +26,44 @@ struct Interrupted : RunError {
   using RunError::RunError;
 };
 
-[[noreturn]] inline void petsc_failure(PetscErrorCode code, const char* call, const char* file, int line) {
-  const char* text = nullptr;
-  PetscErrorMessage(code, &text, nullptr);
-  int rank = 0;
-  MPI_Comm_rank(MPI_COMM_WORLD, &rank);
-  throw RunError("rank " + std::to_string(rank) + ": PETSc error " + std::to_string(int(code)) + " (" +
-                 (text ? text : "?") + ") in " + call + " at " + file + ":" + std::to_string(line));
-}
-
-[[noreturn]] inline void mpi_failure(int code, const char* call, const char* file, int line) {
+/// Throws the RunError for MPI error `code` returned by `call` (the call's source text).
+/// Without a context the message names the rank and the source line, for failures deep in
+/// the solver; with one (e.g. the file being written) it reads "context: MPI_Name failed:
+/// text", the form the output library's messages have.
+[[noreturn]] inline void mpi_failure(int code, const char* call, const char* file, int line,
+                                     const std::string& context = {}) {
   char text[MPI_MAX_ERROR_STRING];
   int len = 0;
-  MPI_Error_string(code, text, &len);
+  if (MPI_Error_string(code, text, &len) != MPI_SUCCESS) len = 0;
+  const std::string what(text, len);
+  if (!context.empty()) {
+    const std::string source(call);
+    throw RunError(context + ": " + source.substr(0, source.find('(')) + " failed: " + what);
+  }
   int rank = 0;
   MPI_Comm_rank(MPI_COMM_WORLD, &rank);
-  throw RunError("rank " + std::to_string(rank) + ": MPI error (" + std::string(text, len) + ") in " + call +
-                 " at " + file + ":" + std::to_string(line));
+  throw RunError("rank " + std::to_string(rank) + ": MPI error (" + what + ") in " + call + " at " +
+                 file + ":" + std::to_string(line));
 }
 
 }  // namespace firn
 
-#define FIRN_PETSC(...)                                                                    \
-  do {                                                                                     \
-    const PetscErrorCode firn_ierr_ = (__VA_ARGS__);                                       \
-    if (PetscUnlikely(firn_ierr_)) ::firn::petsc_failure(firn_ierr_, #__VA_ARGS__, __FILE__, __LINE__); \
-  } while (0)
-
+/// FIRN_MPI(MPI_Call(...)): throws firn::RunError unless the call returns MPI_SUCCESS.
 #define FIRN_MPI(...)                                                                     \
   do {                                                                                    \
     const int firn_mpi_err_ = (__VA_ARGS__);                                              \
     if (firn_mpi_err_ != MPI_SUCCESS) ::firn::mpi_failure(firn_mpi_err_, #__VA_ARGS__, __FILE__, __LINE__); \
   } while (0)
+
+/// FIRN_MPI_IN(context, MPI_Call(...)): the same, the message starting with `context` (a
+/// std::string, e.g. the file an output step writes).
+#define FIRN_MPI_IN(context, ...)                                                         \
+  do {                                                                                    \
+    const int firn_mpi_err_ = (__VA_ARGS__);                                              \
+    if (firn_mpi_err_ != MPI_SUCCESS)                                                     \
+      ::firn::mpi_failure(firn_mpi_err_, #__VA_ARGS__, __FILE__, __LINE__, (context));   \
+  } while (0)
+
+#if __has_include(<petscsys.h>)
+#include "firn/check_petsc.hpp"
+#endif
