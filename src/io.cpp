@@ -2,13 +2,11 @@
 // the XDMF 2 indexes that ParaView opens, and diagnostics.csv. See io.hpp for the contract.
 //
 // Error policy: every HDF5 and MPI call is checked and a failure becomes a
-// std::runtime_error naming the file and the call. Steps that only some ranks perform (rank
+// std::runtime_error (MPI: firn::RunError, via FIRN_MPI_IN) naming the file and the call. Steps that only some ranks perform (rank
 // 0's mkdir, rename, XDMF and CSV writes) and local argument checks are followed by an
-// agreement step (agree_or_throw) so that every rank throws the same message instead of the
+// agreement step (firn/collective.hpp) so that every rank throws the same message instead of the
 // others hanging in the next collective call.
 #include "firn/io.hpp"
-
-#include "firn/check.hpp"
 
 #include <hdf5.h>
 #include <sys/stat.h>
@@ -31,59 +29,23 @@
 #include <stdexcept>
 #include <system_error>
 
+#include "firn/check.hpp"
+#include "firn/collective.hpp"
+
 namespace firn {
 namespace {
 
 namespace fs = std::filesystem;
 
 // ---------------------------------------------------------------------------------------
-// MPI helpers
+// Collective steps of a write
 
-int comm_rank(MPI_Comm comm) {
-  int rank = 0;
-  FIRN_MPI_IN("firn::Output", MPI_Comm_rank(comm, &rank));
-  return rank;
-}
-
-/// Broadcasts `text` from `root` (length first, so other ranks need not know it).
-std::string bcast_string(MPI_Comm comm, std::string text, int root, const std::string& context) {
-  unsigned long long len = text.size();
-  FIRN_MPI_IN(context, MPI_Bcast(&len, 1, MPI_UNSIGNED_LONG_LONG, root, comm));
-  text.resize(len);
-  if (len > 0) {
-    FIRN_MPI_IN(context, MPI_Bcast(text.data(), static_cast<int>(len), MPI_CHAR, root, comm));
-  }
-  return text;
-}
-
-/// Collective. If any rank has a non-empty `local_error`, every rank throws the message of
-/// the lowest such rank. This turns a one-rank failure into a consistent exception.
-void agree_or_throw(MPI_Comm comm, const std::string& local_error, const std::string& context) {
-  const int rank = comm_rank(comm);
-  int mine = local_error.empty() ? INT_MAX : rank;
-  int first = INT_MAX;
-  FIRN_MPI_IN(context, MPI_Allreduce(&mine, &first, 1, MPI_INT, MPI_MIN, comm));
-  if (first == INT_MAX) return;
-  std::string message = bcast_string(comm, local_error, first, context);
-  if (first != 0) message += " (on rank " + std::to_string(first) + ")";
-  throw std::runtime_error(message);
-}
-
-/// Runs `body`, converting an exception into an error string for agree_or_throw.
-template <class F>
-std::string capture_error(F&& body) {
-  try {
-    body();
-  } catch (const std::exception& e) {
-    return e.what();
-  }
-  return {};
-}
+int comm_rank(MPI_Comm comm) { return firn::comm_rank(comm, "firn::Output"); }
 
 /// Collective: the same write signature (frame, step, time, layout) on every rank, else the
 /// write would hang or corrupt the file. Adds the mismatch to `error`, then agrees on it.
 void agree_on_signature(MPI_Comm comm, std::string& error, const std::string& signature, const std::string& file) {
-  const std::string reference = bcast_string(comm, signature, 0, file);
+  const std::string reference = broadcast_string(comm, signature, 0, file);
   if (error.empty() && signature != reference) {
     error = file + ": arguments differ between ranks: rank " + std::to_string(comm_rank(comm)) + " has " +
             signature + "; rank 0 has " + reference;
@@ -104,15 +66,11 @@ void publish(MPI_Comm comm, const std::string& write_error, const fs::path& tmp,
     throw;
   }
   FIRN_MPI_IN(file, MPI_Barrier(comm));
-  std::string error;
-  if (rank == 0) {
-    error = capture_error([&] {
-      if (std::rename(tmp.c_str(), final_path.c_str()) != 0) {
-        throw std::runtime_error(file + ": rename from " + tmp.string() + " failed: " + std::strerror(errno));
-      }
-    });
-  }
-  agree_or_throw(comm, error, file);
+  run_on_root(comm, file, [&] {
+    if (std::rename(tmp.c_str(), final_path.c_str()) != 0) {
+      throw std::runtime_error(file + ": rename from " + tmp.string() + " failed: " + std::strerror(errno));
+    }
+  });
 }
 
 // ---------------------------------------------------------------------------------------
@@ -613,61 +571,53 @@ Output::Output(MPI_Comm comm, std::string directory, int dim)
   if (dim_ != 2 && dim_ != 3) {
     throw std::invalid_argument(context + ": dim must be 2 or 3, not " + std::to_string(dim_));
   }
-  std::string error;
-  if (rank_ == 0) {
-    error = capture_error([&] {
-      std::error_code ec;
-      fs::create_directories(directory_, ec);
-      if (ec) throw std::runtime_error(context + ": cannot create: " + ec.message());
-      // A new run owns the directory's frames: remove an earlier run's, so that no stale,
-      // higher-numbered frame is left next to this run's (other files are left alone).
-      for (const auto& entry : fs::directory_iterator(directory_, ec)) {
-        const std::string name = entry.path().filename().string();
-        const bool frame = name.size() == 19 && name.rfind("particles_", 0) == 0 &&
-                           name.compare(16, 3, ".h5") == 0 &&
-                           name.find_first_not_of("0123456789", 10) == 16;
-        const bool grid_frame = name.size() == 14 && name.rfind("grid_", 0) == 0 &&
-                                name.compare(11, 3, ".h5") == 0 &&
-                                name.find_first_not_of("0123456789", 5) == 11;
-        if (frame || grid_frame || name == "particles.xmf" || name == "grid.xmf") {
-          fs::remove(entry.path(), ec);
-        }
+  run_on_root(comm_, context, [&] {
+    std::error_code ec;
+    fs::create_directories(directory_, ec);
+    if (ec) throw std::runtime_error(context + ": cannot create: " + ec.message());
+    // A new run owns the directory's frames: remove an earlier run's, so that no stale,
+    // higher-numbered frame is left next to this run's (other files are left alone).
+    for (const auto& entry : fs::directory_iterator(directory_, ec)) {
+      const std::string name = entry.path().filename().string();
+      const bool frame = name.size() == 19 && name.rfind("particles_", 0) == 0 &&
+                         name.compare(16, 3, ".h5") == 0 &&
+                         name.find_first_not_of("0123456789", 10) == 16;
+      const bool grid_frame = name.size() == 14 && name.rfind("grid_", 0) == 0 &&
+                              name.compare(11, 3, ".h5") == 0 &&
+                              name.find_first_not_of("0123456789", 5) == 11;
+      if (frame || grid_frame || name == "particles.xmf" || name == "grid.xmf") {
+        fs::remove(entry.path(), ec);
       }
-      const fs::path csv = fs::path(directory_) / "diagnostics.csv";
-      diagnostics_.open(csv, std::ios::trunc);
-      if (!diagnostics_) {
-        throw std::runtime_error(csv.string() + ": cannot open for writing: " +
-                                 std::strerror(errno));
-      }
-      diagnostics_ << "step,time,dt,particles,mass,momentum_x,momentum_y"
-                   << (dim_ == 3 ? ",momentum_z" : "")
-                   << ",kinetic_energy,elastic_energy,gravitational_energy,max_speed,imbalance,"
-                      "wall_seconds\n";
-      diagnostics_.flush();
-      if (!diagnostics_) throw std::runtime_error(csv.string() + ": write failed");
-    });
-  }
-  agree_or_throw(comm_, error, context);
+    }
+    const fs::path csv = fs::path(directory_) / "diagnostics.csv";
+    diagnostics_.open(csv, std::ios::trunc);
+    if (!diagnostics_) {
+      throw std::runtime_error(csv.string() + ": cannot open for writing: " +
+                               std::strerror(errno));
+    }
+    diagnostics_ << "step,time,dt,particles,mass,momentum_x,momentum_y"
+                 << (dim_ == 3 ? ",momentum_z" : "")
+                 << ",kinetic_energy,elastic_energy,gravitational_energy,max_speed,imbalance,"
+                    "wall_seconds\n";
+    diagnostics_.flush();
+    if (!diagnostics_) throw std::runtime_error(csv.string() + ": write failed");
+  });
 }
 
 Output::~Output() = default;
 
 void Output::write_text(const std::string& name, const std::string& text) {
-  std::string error;
-  if (rank_ == 0) {
-    error = capture_error([&] {
-      const fs::path path = fs::path(directory_) / name, tmp = path.string() + ".tmp";
-      {
-        std::ofstream out(tmp, std::ios::trunc);
-        out << text;
-        if (!out.flush()) throw std::runtime_error(tmp.string() + ": write failed");
-      }
-      std::error_code ec;
-      fs::rename(tmp, path, ec);
-      if (ec) throw std::runtime_error(path.string() + ": cannot rename into place: " + ec.message());
-    });
-  }
-  agree_or_throw(comm_, error, "output file " + name);
+  run_on_root(comm_, "output file " + name, [&] {
+    const fs::path path = fs::path(directory_) / name, tmp = path.string() + ".tmp";
+    {
+      std::ofstream out(tmp, std::ios::trunc);
+      out << text;
+      if (!out.flush()) throw std::runtime_error(tmp.string() + ": write failed");
+    }
+    std::error_code ec;
+    fs::rename(tmp, path, ec);
+    if (ec) throw std::runtime_error(path.string() + ": cannot rename into place: " + ec.message());
+  });
 }
 
 void Output::write_particles(int frame, long step, double time, std::size_t n_local,
@@ -699,8 +649,7 @@ void Output::write_particles(int frame, long step, double time, std::size_t n_lo
   // 4. Only a complete, closed file gets the final name; then the index is rewritten.
   publish(comm_, error, tmp_path, final_path, file);
   remember_frame(frame, step, time, total, fields);
-  if (rank_ == 0) error = capture_error([&] { write_xdmf(); });
-  agree_or_throw(comm_, error, file);
+  run_on_root(comm_, file, [&] { write_xdmf(); });
 }
 
 void Output::remember_frame(int frame, long step, double time, unsigned long long n_total,
@@ -797,8 +746,7 @@ void Output::write_grid(int frame, long step, double time, const GridBlock& bloc
                    [](const GridFrame& a, const GridFrame& b) {
                      return a.time < b.time || (a.time == b.time && a.frame < b.frame);
                    });
-  if (rank_ == 0) error = capture_error([&] { write_grid_xdmf(); });
-  agree_or_throw(comm_, error, file);
+  run_on_root(comm_, file, [&] { write_grid_xdmf(); });
 }
 
 void Output::write_grid_xdmf() {

@@ -11,9 +11,11 @@
 #include <fstream>
 #include <sstream>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "firn/check_petsc.hpp"
+#include "firn/collective.hpp"
 #include "firn/io.hpp"
 #include "firn/scene.hpp"
 #include "firn/simulation.hpp"
@@ -95,42 +97,18 @@ void check_unused_options() {
                            "e.g. -log_view, -da_processors_x)");
 }
 
-/// Rank 0 reads the file; everyone gets its text, or everyone gets the error.
-std::string broadcast_file(MPI_Comm comm, int rank, const std::string& path) {
-  std::string text, error;
-  if (rank == 0) {
+/// Collective: rank 0 reads the scene file and every rank gets its text, or every rank throws
+/// the same SceneError.
+std::string read_scene_file(MPI_Comm comm, const std::string& path) {
+  std::string text;
+  firn::run_on_root<firn::SceneError>(comm, "scene file " + path, [&] {
     std::ifstream in(path, std::ios::binary);
-    if (!in) {
-      error = path + ": cannot read scene file (" + std::strerror(errno) + ")";
-    } else {
-      std::ostringstream s;
-      s << in.rdbuf();
-      text = s.str();
-    }
-  }
-  for (std::string* s : {&error, &text}) {
-    unsigned long long len = s->size();
-    FIRN_MPI(MPI_Bcast(&len, 1, MPI_UNSIGNED_LONG_LONG, 0, comm));
-    s->resize(len);
-    FIRN_MPI(MPI_Bcast(s->data(), int(len), MPI_CHAR, 0, comm));
-  }
-  if (!error.empty()) throw firn::SceneError(error);
-  return text;
-}
-
-/// Collective: rank 0 checks the output directory, and everyone learns the verdict.
-void check_output(MPI_Comm comm, int rank, const std::string& dir) {
-  std::string error;
-  if (rank == 0) try {
-      firn::check_output_directory(dir);
-    } catch (const std::exception& e) {
-      error = e.what();
-    }
-  int len = int(error.size());
-  FIRN_MPI(MPI_Bcast(&len, 1, MPI_INT, 0, comm));
-  error.resize(len);
-  FIRN_MPI(MPI_Bcast(error.data(), len, MPI_CHAR, 0, comm));
-  if (!error.empty()) throw firn::SceneError(error);
+    if (!in) throw std::runtime_error(path + ": cannot read scene file (" + std::strerror(errno) + ")");
+    std::ostringstream s;
+    s << in.rdbuf();
+    text = s.str();
+  });
+  return firn::broadcast_string(comm, std::move(text), 0, "scene file " + path);
 }
 
 }  // namespace
@@ -155,9 +133,13 @@ int main(int argc, char** argv) {
     } else {
       if (!args.error.empty()) throw firn::SceneError(args.error + "\n" + usage);
       if (!args.output.empty()) args.overrides.push_back("output.directory=\"" + args.output + "\"");
-      const std::string text = broadcast_file(comm, rank, args.scene);
+      const std::string text = read_scene_file(comm, args.scene);
       const firn::Scene scene = firn::parse_scene(text, args.scene, args.overrides);
-      if (scene.output.enabled) check_output(comm, rank, scene.output.directory);
+      if (scene.output.enabled) {
+        // Rank 0 checks (creating nothing: bad input must leave no trace); all ranks agree.
+        firn::run_on_root<firn::SceneError>(comm, "output directory",
+                                            [&] { firn::check_output_directory(scene.output.directory); });
+      }
       firn::install_stop_handlers();
       firn::RunOptions options;
       options.check_only = args.check;
