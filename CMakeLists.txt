@@ -32,7 +32,7 @@ add_library(firn_scene src/scene.cpp)
 target_include_directories(firn_scene PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(firn_scene PUBLIC tomlplusplus::tomlplusplus)
 
-add_library(firn_io src/io.cpp src/collective.cpp)
+add_library(firn_io src/io.cpp src/collective.cpp src/xdmf.cpp)
 target_include_directories(firn_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(firn_io PUBLIC MPI::MPI_CXX hdf5::hdf5)
 

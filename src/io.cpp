@@ -23,7 +23,6 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
-#include <locale>
 #include <numeric>
 #include <sstream>
 #include <stdexcept>
@@ -31,6 +30,7 @@
 
 #include "firn/check.hpp"
 #include "firn/collective.hpp"
+#include "xdmf.hpp"
 
 namespace firn {
 namespace {
@@ -335,16 +335,17 @@ XdmfAttribute xdmf_attribute(const std::vector<unsigned long long>& shape, int d
   return {"Matrix", {components}};
 }
 
-std::string xdmf_number_type(ParticleField::Type type) {
+/// An XDMF DataItem's NumberType and Precision for a stored type.
+std::pair<const char*, int> xdmf_number_type(ParticleField::Type type) {
   switch (type) {
-    case ParticleField::Type::f64: return R"(NumberType="Float" Precision="8")";
-    case ParticleField::Type::i32: return R"(NumberType="Int" Precision="4")";
+    case ParticleField::Type::f64: return {"Float", 8};
+    case ParticleField::Type::i32: return {"Int", 4};
     // XDMF 2 readers have no 64-bit unsigned type ("UInt" 8 comes out as saturated 32-bit
     // values in ParaView). Declared as signed 64-bit, the HDF5 library converts on read:
     // exact for values below 2^63, which ids are in practice. The file itself stays uint64.
-    case ParticleField::Type::u64: return R"(NumberType="Int" Precision="8")";
+    case ParticleField::Type::u64: return {"Int", 8};
   }
-  return "";
+  throw std::logic_error("unknown ParticleField::Type");
 }
 
 std::string xdmf_dimensions(unsigned long long n, const std::vector<unsigned long long>& shape) {
@@ -353,11 +354,12 @@ std::string xdmf_dimensions(unsigned long long n, const std::vector<unsigned lon
   return dims;
 }
 
-std::string xdmf_data_item(const std::string& file, const std::string& dataset,
-                           unsigned long long n, const std::vector<unsigned long long>& shape,
-                           const std::string& number_type) {
-  return "<DataItem Dimensions=\"" + xdmf_dimensions(n, shape) + "\" " + number_type +
-         " Format=\"HDF\">" + file + ":/particles/" + dataset + "</DataItem>";
+/// The DataItem of /particles/dataset in `file`: n rows of `shape`.
+xdmf::DataItem particle_data_item(const std::string& file, const std::string& dataset,
+                                  unsigned long long n, const std::vector<unsigned long long>& shape,
+                                  ParticleField::Type type) {
+  const auto [number_type, precision] = xdmf_number_type(type);
+  return {"", xdmf_dimensions(n, shape), number_type, precision, "HDF", file + ":/particles/" + dataset};
 }
 
 void write_text_file_atomically(const fs::path& path, const std::string& text) {
@@ -668,46 +670,30 @@ void Output::remember_frame(int frame, long step, double time, unsigned long lon
 }
 
 void Output::write_xdmf() {
-  std::ostringstream x;
-  x.imbue(std::locale::classic());  // no digit grouping, '.' decimal point, whatever the app set
-  x.precision(17);                  // times round-trip
-  x << "<?xml version=\"1.0\" ?>\n"
-    << "<!DOCTYPE Xdmf SYSTEM \"Xdmf.dtd\" []>\n"
-    << "<Xdmf Version=\"2.0\">\n"
-    << "  <Domain>\n"
-    << "    <Grid Name=\"particles\" GridType=\"Collection\" CollectionType=\"Temporal\">\n";
+  std::vector<xdmf::UniformGrid> grids;
   for (const auto& f : frames_) {
     const std::string h5 = frame_file_name(f.frame);
     const unsigned long long n = f.n_total;
-    x << "      <Grid Name=\"frame_" << f.frame << "\" GridType=\"Uniform\">\n"
-      << "        <Time Value=\"" << f.time << "\"/>\n"
-      << "        <Topology TopologyType=\"Polyvertex\" NumberOfElements=\"" << n
-      << "\" NodesPerElement=\"1\">\n"
-      << "          "
-      << xdmf_data_item(h5, kConnectivity, n, {}, R"(NumberType="Int" Precision="8")") << "\n"
-      << "        </Topology>\n"
-      << "        <Geometry GeometryType=\"" << (dim_ == 3 ? "XYZ" : "XY") << "\">\n"
-      << "          "
-      << xdmf_data_item(h5, "position", n, {static_cast<unsigned long long>(dim_)},
-                        xdmf_number_type(ParticleField::Type::f64))
-      << "\n"
-      << "        </Geometry>\n";
+    xdmf::UniformGrid g;
+    g.name = "frame_" + std::to_string(f.frame);
+    g.time = f.time;
+    g.topology_type = "Polyvertex";
+    g.topology_attributes = {{"NumberOfElements", std::to_string(n)}, {"NodesPerElement", "1"}};
+    // The connectivity is stored as int64 (written by write_frame_file).
+    g.topology_data = {{"", xdmf_dimensions(n, {}), "Int", 8, "HDF", h5 + ":/particles/" + kConnectivity}};
+    g.geometry_type = dim_ == 3 ? "XYZ" : "XY";
+    g.geometry_data = {particle_data_item(h5, "position", n, {static_cast<unsigned long long>(dim_)},
+                                          ParticleField::Type::f64)};
     for (const auto& field : f.fields) {
       if (field.name == "position") continue;
       const XdmfAttribute attribute = xdmf_attribute(field.shape, dim_);
-      x << "        <Attribute Name=\"" << field.name << "\" AttributeType=\"" << attribute.type
-        << "\" Center=\"Node\">\n"
-        << "          "
-        << xdmf_data_item(h5, field.name, n, attribute.extents, xdmf_number_type(field.type))
-        << "\n"
-        << "        </Attribute>\n";
+      g.attributes.push_back(
+          {field.name, attribute.type, particle_data_item(h5, field.name, n, attribute.extents, field.type)});
     }
-    x << "      </Grid>\n";
+    grids.push_back(std::move(g));
   }
-  x << "    </Grid>\n"
-    << "  </Domain>\n"
-    << "</Xdmf>\n";
-  write_text_file_atomically(fs::path(directory_) / "particles.xmf", x.str());
+  write_text_file_atomically(fs::path(directory_) / "particles.xmf",
+                             xdmf::temporal_collection("particles", grids));
 }
 
 void Output::write_grid(int frame, long step, double time, const GridBlock& block) {
@@ -757,53 +743,30 @@ void Output::write_grid_xdmf() {
   // x-y plane, where the particles are, and XDMFReader pads the velocity to 3 components.
   // Declared as a 2DCoRectMesh, XDMFReader puts the grid in the y-z plane and fails to read
   // the 2-component velocity.
-  std::ostringstream x;
-  x.imbue(std::locale::classic());
-  x.precision(17);
-  const std::string f64 = xdmf_number_type(ParticleField::Type::f64);
-  x << "<?xml version=\"1.0\" ?>\n"
-    << "<!DOCTYPE Xdmf SYSTEM \"Xdmf.dtd\" []>\n"
-    << "<Xdmf Version=\"2.0\">\n"
-    << "  <Domain>\n"
-    << "    <Grid Name=\"grid\" GridType=\"Collection\" CollectionType=\"Temporal\">\n";
+  std::vector<xdmf::UniformGrid> grids;
   for (const auto& f : grid_frames_) {
     const std::string h5 = grid_file_name(f.frame);
-    const GridBlock& g = f.geometry;
-    std::ostringstream dims_s, origin_s, spacing_s;
-    for (auto* o : {&dims_s, &origin_s, &spacing_s}) {
-      o->imbue(std::locale::classic());
-      o->precision(17);
-    }
+    const GridBlock& geometry = f.geometry;
+    std::string dims, origin, spacing;
     for (int d = 2; d >= 0; --d) {  // 2-D: nodes[2] = 1, origin[2] = 0
       const char* sep = d == 2 ? "" : " ";
-      dims_s << sep << g.nodes[d];
-      origin_s << sep << g.origin[d];
-      spacing_s << sep << g.spacing;
+      dims += sep + std::to_string(geometry.nodes[d]);
+      origin += sep + xdmf::number(geometry.origin[d]);
+      spacing += sep + xdmf::number(geometry.spacing);
     }
-    const std::string dims = dims_s.str(), origin = origin_s.str(), spacing = spacing_s.str();
-    x << "      <Grid Name=\"frame_" << f.frame << "\" GridType=\"Uniform\">\n"
-      << "        <Time Value=\"" << f.time << "\"/>\n"
-      << "        <Topology TopologyType=\"3DCoRectMesh\" Dimensions=\"" << dims << "\"/>\n"
-      << "        <Geometry GeometryType=\"ORIGIN_DXDYDZ\">\n"
-      << "          <DataItem Name=\"Origin\" Dimensions=\"3\" " << f64
-      << " Format=\"XML\">" << origin << "</DataItem>\n"
-      << "          <DataItem Name=\"Spacing\" Dimensions=\"3\" " << f64
-      << " Format=\"XML\">" << spacing << "</DataItem>\n"
-      << "        </Geometry>\n"
-      << "        <Attribute Name=\"mass\" AttributeType=\"Scalar\" Center=\"Node\">\n"
-      << "          <DataItem Dimensions=\"" << dims << "\" " << f64 << " Format=\"HDF\">" << h5
-      << ":/grid/mass</DataItem>\n"
-      << "        </Attribute>\n"
-      << "        <Attribute Name=\"velocity\" AttributeType=\"Vector\" Center=\"Node\">\n"
-      << "          <DataItem Dimensions=\"" << dims << " " << dim_ << "\" " << f64
-      << " Format=\"HDF\">" << h5 << ":/grid/velocity</DataItem>\n"
-      << "        </Attribute>\n"
-      << "      </Grid>\n";
+    xdmf::UniformGrid g;
+    g.name = "frame_" + std::to_string(f.frame);
+    g.time = f.time;
+    g.topology_type = "3DCoRectMesh";
+    g.topology_attributes = {{"Dimensions", dims}};
+    g.geometry_type = "ORIGIN_DXDYDZ";
+    g.geometry_data = {{"Origin", "3", "Float", 8, "XML", origin}, {"Spacing", "3", "Float", 8, "XML", spacing}};
+    g.attributes = {{"mass", "Scalar", {"", dims, "Float", 8, "HDF", h5 + ":/grid/mass"}},
+                    {"velocity", "Vector",
+                     {"", dims + " " + std::to_string(dim_), "Float", 8, "HDF", h5 + ":/grid/velocity"}}};
+    grids.push_back(std::move(g));
   }
-  x << "    </Grid>\n"
-    << "  </Domain>\n"
-    << "</Xdmf>\n";
-  write_text_file_atomically(fs::path(directory_) / "grid.xmf", x.str());
+  write_text_file_atomically(fs::path(directory_) / "grid.xmf", xdmf::temporal_collection("grid", grids));
 }
 
 void Output::append_diagnostics(const DiagnosticsRow& row) {
