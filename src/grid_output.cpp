@@ -1,28 +1,15 @@
 #include "firn/grid_output.hpp"
 
-#include <petsclog.h>
-
 #include "firn/check_petsc.hpp"
+#include "firn/timing.hpp"
 
 namespace firn {
 namespace {
 
 PetscLogEvent grid_output_event() {
-  static const PetscLogEvent event = [] {
-    PetscClassId id;
-    PetscLogEvent e;
-    FIRN_PETSC(PetscClassIdRegister("FirnGridOutput", &id));
-    FIRN_PETSC(PetscLogEventRegister("FirnGridOutput", id, &e));
-    return e;
-  }();
+  static const PetscLogEvent event = register_log_event("FirnGridOutput");
   return event;
 }
-
-struct LogScope {
-  PetscLogEvent e;
-  explicit LogScope(PetscLogEvent ev) : e(ev) { PetscLogEventBegin(e, 0, 0, 0, 0); }
-  ~LogScope() { PetscLogEventEnd(e, 0, 0, 0, 0); }
-};
 
 }  // namespace
 

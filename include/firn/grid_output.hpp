@@ -23,7 +23,8 @@ void project_to_grid(const Particles<dim>& particles, const std::vector<Material
 
 /// Collective: writes grid_NNNNNN.h5 (NNNNNN = frame) and rewrites grid.xmf from the DMDA
 /// global vector: after a step, the grid velocity after the update and the boundary
-/// conditions, and the mass of that step's P2G. Logged as the PetscLogEvent FirnGridOutput.
+/// conditions, and the mass of that step's P2G. Logged as the PetscLogEvent FirnGridOutput
+/// (firn/timing.hpp).
 template <int dim>
 void write_grid_frame(Output& out, const Grid<dim>& grid, int frame, long step, double time);
 
