@@ -21,12 +21,14 @@
 #include <climits>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <numeric>
 #include <sstream>
 #include <stdexcept>
 #include <system_error>
+#include <type_traits>
 
 #include "firn/check.hpp"
 #include "firn/collective.hpp"
@@ -427,7 +429,12 @@ void write_frame_file(MPI_Comm comm, int dim, const std::string& path, const std
   const std::uint64_t particles = slab.n_total;
   write_attribute(out.file.get(), "particles", H5T_NATIVE_UINT64, &particles, file);
 
-  H5Id group(h5(H5Gcreate2(out.file.get(), "particles", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT),
+  // The group records the datasets' creation order, so that a resumed Output lists a frame's
+  // fields in the XDMF index in the order they were written (as the run that wrote them did).
+  H5Id gcpl(h5(H5Pcreate(H5P_GROUP_CREATE), "H5Pcreate(GROUP_CREATE)", file), H5Pclose);
+  h5(H5Pset_link_creation_order(gcpl.get(), H5P_CRT_ORDER_TRACKED | H5P_CRT_ORDER_INDEXED),
+     "H5Pset_link_creation_order", file);
+  H5Id group(h5(H5Gcreate2(out.file.get(), "particles", H5P_DEFAULT, gcpl.get(), H5P_DEFAULT),
                 "H5Gcreate2(/particles)", file),
              H5Gclose);
   for (const auto& f : fields) {
@@ -529,6 +536,270 @@ void write_grid_file(MPI_Comm comm, int dim, const std::string& path, const std:
   out.file.close("H5Fclose", file);
 }
 
+// ---------------------------------------------------------------------------------------
+// Reading back an earlier run's output (Output's resume; rank 0, serial HDF5)
+
+/// The frame number of a file named prefix + NNNNNN + suffix the way frame_file_name and
+/// grid_file_name write it (%06d), or -1 for any other name.
+int parse_frame_name(const std::string& name, const std::string& prefix, const std::string& suffix) {
+  if (name.size() < prefix.size() + 6 + suffix.size() || name.size() > prefix.size() + 9 + suffix.size() ||
+      name.compare(0, prefix.size(), prefix) != 0 ||
+      name.compare(name.size() - suffix.size(), suffix.size(), suffix) != 0) {
+    return -1;
+  }
+  const std::string digits = name.substr(prefix.size(), name.size() - prefix.size() - suffix.size());
+  if (digits.find_first_not_of("0123456789") != std::string::npos) return -1;
+  const int frame = std::stoi(digits);
+  char canonical[16];
+  std::snprintf(canonical, sizeof canonical, "%06d", frame);
+  return digits == canonical ? frame : -1;
+}
+
+std::string diagnostics_header(int dim) {
+  return std::string("step,time,dt,particles,mass,momentum_x,momentum_y") + (dim == 3 ? ",momentum_z" : "") +
+         ",kinetic_energy,elastic_energy,gravitational_energy,max_speed,imbalance,wall_seconds";
+}
+
+/// Reads the attribute `name` of `object`, which must hold `count` values, as `type`.
+void read_attribute(hid_t object, const char* name, hid_t type, hssize_t count, void* values,
+                    const std::string& file) {
+  const std::string what = file + ": attribute " + name;
+  H5Id attribute(h5(H5Aopen(object, name, H5P_DEFAULT), "H5Aopen", what), H5Aclose);
+  H5Id space(h5(H5Aget_space(attribute.get()), "H5Aget_space", what), H5Sclose);
+  const hssize_t n = h5(H5Sget_simple_extent_npoints(space.get()), "H5Sget_simple_extent_npoints", what);
+  if (n != count) {
+    throw std::runtime_error(what + ": " + std::to_string(n) + " values, expected " + std::to_string(count));
+  }
+  h5(H5Aread(attribute.get(), type, values), "H5Aread", what);
+}
+
+/// The root attributes every frame file has; checks dim against the Output's.
+struct FrameAttributes {
+  double time = 0;
+  long step = 0;
+};
+FrameAttributes read_frame_attributes(hid_t file, int dim, const std::string& path) {
+  FrameAttributes a;
+  std::int64_t step = 0;
+  std::int32_t file_dim = 0;
+  read_attribute(file, "time", H5T_NATIVE_DOUBLE, 1, &a.time, path);
+  read_attribute(file, "step", H5T_NATIVE_INT64, 1, &step, path);
+  read_attribute(file, "dim", H5T_NATIVE_INT32, 1, &file_dim, path);
+  if (file_dim != dim) {
+    throw std::runtime_error(path + ": a " + std::to_string(file_dim) + "-D frame, the output is " +
+                             std::to_string(dim) + "-D");
+  }
+  a.step = static_cast<long>(step);
+  return a;
+}
+
+/// A dataset's extents and, if it is one ParticleField has, its type.
+struct DatasetInfo {
+  std::vector<unsigned long long> dims;
+  bool known_type = false;
+  ParticleField::Type type = ParticleField::Type::f64;
+  bool int64 = false;  // signed 64-bit (the connectivity's type)
+};
+DatasetInfo dataset_info(hid_t group, const std::string& name, const std::string& what) {
+  H5Id dataset(h5(H5Dopen2(group, name.c_str(), H5P_DEFAULT), "H5Dopen2", what), H5Dclose);
+  H5Id space(h5(H5Dget_space(dataset.get()), "H5Dget_space", what), H5Sclose);
+  const int rank = h5(H5Sget_simple_extent_ndims(space.get()), "H5Sget_simple_extent_ndims", what);
+  std::vector<hsize_t> dims(rank);
+  h5(H5Sget_simple_extent_dims(space.get(), dims.data(), nullptr), "H5Sget_simple_extent_dims", what);
+  H5Id type(h5(H5Dget_type(dataset.get()), "H5Dget_type", what), H5Tclose);
+  const H5T_class_t type_class = h5(H5Tget_class(type.get()), "H5Tget_class", what);
+  const std::size_t size = H5Tget_size(type.get());
+  if (size == 0) throw std::runtime_error(what + ": H5Tget_size failed" + hdf5_error_details());
+  DatasetInfo info;
+  info.dims.assign(dims.begin(), dims.end());
+  if (type_class == H5T_FLOAT && size == 8) {
+    info.known_type = true;
+    info.type = ParticleField::Type::f64;
+  } else if (type_class == H5T_INTEGER) {
+    const bool is_signed = h5(H5Tget_sign(type.get()), "H5Tget_sign", what) == H5T_SGN_2;
+    if (size == 4 && is_signed) {
+      info.known_type = true;
+      info.type = ParticleField::Type::i32;
+    } else if (size == 8 && !is_signed) {
+      info.known_type = true;
+      info.type = ParticleField::Type::u64;
+    }
+    info.int64 = size == 8 && is_signed;
+  }
+  return info;
+}
+
+/// The names of `group`'s members in creation order where the file recorded it (frame files
+/// do, see write_frame_file), else in name order.
+std::vector<std::string> member_names(hid_t group, const std::string& what) {
+  H5Id gcpl(h5(H5Gget_create_plist(group), "H5Gget_create_plist", what), H5Pclose);
+  unsigned order_flags = 0;
+  h5(H5Pget_link_creation_order(gcpl.get(), &order_flags), "H5Pget_link_creation_order", what);
+  const H5_index_t index = (order_flags & H5P_CRT_ORDER_INDEXED) ? H5_INDEX_CRT_ORDER : H5_INDEX_NAME;
+  H5G_info_t info;
+  h5(H5Gget_info(group, &info), "H5Gget_info", what);
+  std::vector<std::string> names;
+  for (hsize_t i = 0; i < info.nlinks; ++i) {
+    const ssize_t len =
+        h5(H5Lget_name_by_idx(group, ".", index, H5_ITER_INC, i, nullptr, 0, H5P_DEFAULT), "H5Lget_name_by_idx", what);
+    std::string name(std::size_t(len) + 1, '\0');
+    h5(H5Lget_name_by_idx(group, ".", index, H5_ITER_INC, i, name.data(), name.size(), H5P_DEFAULT),
+       "H5Lget_name_by_idx", what);
+    name.resize(std::size_t(len));
+    names.push_back(std::move(name));
+  }
+  return names;
+}
+
+/// What the XDMF index needs of a particle frame file, checked to be what write_frame_file
+/// writes: every dataset under /particles has `particles` rows and a ParticleField type,
+/// position is f64 {dim}, and the connectivity is there.
+struct ParticleFrameInfo {
+  FrameAttributes attributes;
+  unsigned long long n_total = 0;
+  std::vector<ParticleField> fields;
+};
+ParticleFrameInfo read_particle_frame(const std::string& path, int dim) {
+  QuietHdf5 quiet;
+  H5Id file(h5(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), "H5Fopen", path), H5Fclose);
+  ParticleFrameInfo frame;
+  frame.attributes = read_frame_attributes(file.get(), dim, path);
+  std::uint64_t particles = 0;
+  read_attribute(file.get(), "particles", H5T_NATIVE_UINT64, 1, &particles, path);
+  frame.n_total = particles;
+  H5Id group(h5(H5Gopen2(file.get(), "particles", H5P_DEFAULT), "H5Gopen2(/particles)", path), H5Gclose);
+  bool has_connectivity = false;
+  for (const std::string& name : member_names(group.get(), path + ":/particles")) {
+    const std::string what = path + ":/particles/" + name;
+    const DatasetInfo info = dataset_info(group.get(), name, what);
+    if (info.dims.empty() || info.dims[0] != frame.n_total) {
+      throw std::runtime_error(what + ": not " + std::to_string(frame.n_total) + " rows (the attribute particles)");
+    }
+    if (name == kConnectivity) {
+      if (info.dims.size() != 1 || !info.int64) throw std::runtime_error(what + ": not an int64 array");
+      has_connectivity = true;
+      continue;
+    }
+    if (!info.known_type) throw std::runtime_error(what + ": neither f64, i32 nor u64");
+    frame.fields.push_back({name, {info.dims.begin() + 1, info.dims.end()}, info.type, nullptr});
+  }
+  const std::string error = validate_fields(frame.fields, 0, dim, path);
+  if (!error.empty()) throw std::runtime_error(error);
+  if (!has_connectivity) throw std::runtime_error(path + ": no /particles/" + kConnectivity);
+  file.close("H5Fclose", path);
+  return frame;
+}
+
+/// What the XDMF index needs of a grid frame file: its time and step, node counts, origin
+/// and spacing, checked to be what write_grid_file writes.
+struct GridFrameInfo {
+  FrameAttributes attributes;
+  GridBlock geometry;
+};
+GridFrameInfo read_grid_frame(const std::string& path, int dim) {
+  QuietHdf5 quiet;
+  H5Id file(h5(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), "H5Fopen", path), H5Fclose);
+  GridFrameInfo frame;
+  frame.attributes = read_frame_attributes(file.get(), dim, path);
+  GridBlock& g = frame.geometry;
+  read_attribute(file.get(), "origin", H5T_NATIVE_DOUBLE, dim, g.origin.data(), path);
+  read_attribute(file.get(), "spacing", H5T_NATIVE_DOUBLE, 1, &g.spacing, path);
+  H5Id group(h5(H5Gopen2(file.get(), "grid", H5P_DEFAULT), "H5Gopen2(/grid)", path), H5Gclose);
+  const DatasetInfo mass = dataset_info(group.get(), "mass", path + ":/grid/mass");
+  const DatasetInfo velocity = dataset_info(group.get(), "velocity", path + ":/grid/velocity");
+  std::vector<unsigned long long> velocity_dims = mass.dims;
+  velocity_dims.push_back(static_cast<unsigned long long>(dim));
+  if (mass.dims.size() != std::size_t(dim) || velocity.dims != velocity_dims || !mass.known_type ||
+      mass.type != ParticleField::Type::f64 || !velocity.known_type || velocity.type != ParticleField::Type::f64) {
+    throw std::runtime_error(path + ": /grid/mass and /grid/velocity are not f64 arrays of the grid's " +
+                             std::to_string(dim) + "-D node counts (and dim components)");
+  }
+  for (int d = 0; d < dim; ++d) g.nodes[d] = mass.dims[dim - 1 - d];  // stored z, y, x
+  file.close("H5Fclose", path);
+  return frame;
+}
+
+/// diagnostics.csv kept up to last_step: its header (checked) and rows of steps <= last_step.
+/// A last line without its newline is a row cut short by the stop, and goes.
+std::string kept_diagnostics(const fs::path& csv, int dim, long last_step) {
+  std::ifstream in(csv, std::ios::binary);
+  if (!in) throw std::runtime_error(csv.string() + ": cannot open for reading: " + std::strerror(errno));
+  std::ostringstream whole;
+  whole << in.rdbuf();
+  if (in.bad()) throw std::runtime_error(csv.string() + ": read failed");
+  const std::string text = whole.str();
+  std::string kept;
+  std::size_t begin = 0;
+  for (long line = 1;; ++line) {
+    const std::size_t end = text.find('\n', begin);
+    if (end == std::string::npos) break;
+    const std::string row = text.substr(begin, end - begin);
+    begin = end + 1;
+    if (line == 1) {
+      if (row != diagnostics_header(dim)) {
+        throw std::runtime_error(csv.string() + ": line 1 is not the header of a " + std::to_string(dim) +
+                                 "-D run's diagnostics");
+      }
+    } else {
+      char* rest = nullptr;
+      errno = 0;
+      const long step = std::strtol(row.c_str(), &rest, 10);
+      if (rest == row.c_str() || *rest != ',' || errno != 0) {
+        throw std::runtime_error(csv.string() + ": line " + std::to_string(line) + " does not start with a step");
+      }
+      if (step > last_step) continue;
+    }
+    kept += row + '\n';
+  }
+  if (kept.empty()) throw std::runtime_error(csv.string() + ": no header line");
+  return kept;
+}
+
+/// Byte packing of the frame lists, for their broadcast from rank 0 (all ranks run the same
+/// binary, so the in-memory representation is the same everywhere).
+class Packer {
+ public:
+  template <class T>
+  void put(const T& value) {
+    static_assert(std::is_trivially_copyable_v<T>);
+    bytes_.append(reinterpret_cast<const char*>(&value), sizeof value);
+  }
+  void put(const std::string& text) {
+    put(std::uint64_t(text.size()));
+    bytes_ += text;
+  }
+  const std::string& bytes() const { return bytes_; }
+
+ private:
+  std::string bytes_;
+};
+
+class Unpacker {
+ public:
+  explicit Unpacker(const std::string& bytes) : bytes_(bytes) {}
+  template <class T>
+  T get() {
+    static_assert(std::is_trivially_copyable_v<T>);
+    T value;
+    std::memcpy(&value, take(sizeof value), sizeof value);
+    return value;
+  }
+  std::string get_string() {
+    const std::size_t n = get<std::uint64_t>();
+    return std::string(take(n), n);
+  }
+
+ private:
+  const char* take(std::size_t n) {
+    if (bytes_.size() - pos_ < n) throw std::logic_error("firn::Output: truncated frame list");
+    const char* p = bytes_.data() + pos_;
+    pos_ += n;
+    return p;
+  }
+  const std::string& bytes_;
+  std::size_t pos_ = 0;
+};
+
 }  // namespace
 
 // ---------------------------------------------------------------------------------------
@@ -566,13 +837,34 @@ void check_output_directory(const std::string& directory) {
   }
 }
 
-Output::Output(MPI_Comm comm, std::string directory, int dim)
-    : comm_(comm), directory_(std::move(directory)), dim_(dim) {
-  rank_ = comm_rank(comm_);
-  const std::string context = "output directory " + directory_;
-  if (dim_ != 2 && dim_ != 3) {
-    throw std::invalid_argument(context + ": dim must be 2 or 3, not " + std::to_string(dim_));
+namespace {
+
+/// The directory in messages about it.
+std::string directory_context(const std::string& directory) { return "output directory " + directory; }
+
+int checked_dim(int dim, const std::string& directory) {
+  if (dim != 2 && dim != 3) {
+    throw std::invalid_argument(directory_context(directory) + ": dim must be 2 or 3, not " + std::to_string(dim));
   }
+  return dim;
+}
+
+/// A frame file, a left-over temporary of one, or an index (and its temporary): the files an
+/// Output owns in its directory. A frame file's number goes to `frame`, else -1.
+bool output_file(const std::string& name, int* frame) {
+  *frame = -1;
+  for (const char* prefix : {"particles_", "grid_"}) {
+    if ((*frame = parse_frame_name(name, prefix, ".h5")) >= 0) return true;
+    if (parse_frame_name(name, prefix, ".h5.tmp") >= 0) return true;
+  }
+  return name == "particles.xmf" || name == "grid.xmf" || name == "particles.xmf.tmp" || name == "grid.xmf.tmp";
+}
+
+}  // namespace
+
+Output::Output(MPI_Comm comm, std::string directory, int dim)
+    : comm_(comm), rank_(comm_rank(comm)), directory_(std::move(directory)), dim_(checked_dim(dim, directory_)) {
+  const std::string context = directory_context(directory_);
   run_on_root(comm_, context, [&] {
     std::error_code ec;
     fs::create_directories(directory_, ec);
@@ -580,30 +872,163 @@ Output::Output(MPI_Comm comm, std::string directory, int dim)
     // A new run owns the directory's frames: remove an earlier run's, so that no stale,
     // higher-numbered frame is left next to this run's (other files are left alone).
     for (const auto& entry : fs::directory_iterator(directory_, ec)) {
-      const std::string name = entry.path().filename().string();
-      const bool frame = name.size() == 19 && name.rfind("particles_", 0) == 0 &&
-                         name.compare(16, 3, ".h5") == 0 &&
-                         name.find_first_not_of("0123456789", 10) == 16;
-      const bool grid_frame = name.size() == 14 && name.rfind("grid_", 0) == 0 &&
-                              name.compare(11, 3, ".h5") == 0 &&
-                              name.find_first_not_of("0123456789", 5) == 11;
-      if (frame || grid_frame || name == "particles.xmf" || name == "grid.xmf") {
-        fs::remove(entry.path(), ec);
-      }
+      int frame = -1;
+      if (output_file(entry.path().filename().string(), &frame)) fs::remove(entry.path(), ec);
     }
     const fs::path csv = fs::path(directory_) / "diagnostics.csv";
     diagnostics_.open(csv, std::ios::trunc);
     if (!diagnostics_) {
-      throw std::runtime_error(csv.string() + ": cannot open for writing: " +
-                               std::strerror(errno));
+      throw std::runtime_error(csv.string() + ": cannot open for writing: " + std::strerror(errno));
     }
-    diagnostics_ << "step,time,dt,particles,mass,momentum_x,momentum_y"
-                 << (dim_ == 3 ? ",momentum_z" : "")
-                 << ",kinetic_energy,elastic_energy,gravitational_energy,max_speed,imbalance,"
-                    "wall_seconds\n";
+    diagnostics_ << diagnostics_header(dim_) << '\n';
     diagnostics_.flush();
     if (!diagnostics_) throw std::runtime_error(csv.string() + ": write failed");
   });
+}
+
+Output::Output(MPI_Comm comm, std::string directory, int dim, const Resume& resume)
+    : comm_(comm), rank_(comm_rank(comm)), directory_(std::move(directory)), dim_(checked_dim(dim, directory_)) {
+  const std::string context = directory_context(directory_);
+  if (resume.frames_kept < 0) {
+    throw std::invalid_argument(context + ": cannot keep " + std::to_string(resume.frames_kept) + " frames");
+  }
+  run_on_root(comm_, context, [&] { resume_on_root(resume); });
+
+  // Every rank gets rank 0's frame lists (only rank 0 writes the indexes, but the lists are
+  // the Output's state and are kept the same everywhere, as after a write).
+  Packer pack;
+  if (rank_ == 0) {
+    pack.put(std::uint64_t(frames_.size()));
+    for (const Frame& f : frames_) {
+      pack.put(f.frame);
+      pack.put(f.time);
+      pack.put(f.n_total);
+      pack.put(f.step);
+      pack.put(std::uint64_t(f.fields.size()));
+      for (const ParticleField& field : f.fields) {
+        pack.put(field.name);
+        pack.put(field.type);
+        pack.put(std::uint64_t(field.shape.size()));
+        for (unsigned long long extent : field.shape) pack.put(extent);
+      }
+    }
+    pack.put(std::uint64_t(grid_frames_.size()));
+    for (const GridFrame& f : grid_frames_) {
+      pack.put(f.frame);
+      pack.put(f.time);
+      pack.put(f.step);
+      pack.put(f.geometry.nodes);
+      pack.put(f.geometry.origin);
+      pack.put(f.geometry.spacing);
+    }
+  }
+  const std::string bytes = broadcast_string(comm_, pack.bytes(), 0, context);
+  if (rank_ == 0) return;
+  Unpacker unpack(bytes);
+  for (auto n = unpack.get<std::uint64_t>(); n > 0; --n) {
+    const int frame = unpack.get<int>();
+    const double time = unpack.get<double>();
+    const auto n_total = unpack.get<unsigned long long>();
+    const long step = unpack.get<long>();
+    std::vector<ParticleField> fields(unpack.get<std::uint64_t>());
+    for (ParticleField& field : fields) {
+      field.name = unpack.get_string();
+      field.type = unpack.get<ParticleField::Type>();
+      field.shape.resize(unpack.get<std::uint64_t>());
+      for (unsigned long long& extent : field.shape) extent = unpack.get<unsigned long long>();
+    }
+    remember_frame(frame, step, time, n_total, fields);
+  }
+  for (auto n = unpack.get<std::uint64_t>(); n > 0; --n) {
+    const int frame = unpack.get<int>();
+    const double time = unpack.get<double>();
+    const long step = unpack.get<long>();
+    GridBlock geometry;
+    geometry.nodes = unpack.get<std::array<unsigned long long, 3>>();
+    geometry.origin = unpack.get<std::array<double, 3>>();
+    geometry.spacing = unpack.get<double>();
+    remember_grid_frame(frame, step, time, geometry);
+  }
+}
+
+void Output::resume_on_root(const Resume& resume) {
+  const std::string context = directory_context(directory_);
+  const fs::path dir(directory_);
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) {
+    throw std::runtime_error(context + ": " + (fs::exists(dir, ec) ? "not a directory" : "does not exist") +
+                             " (nothing to resume)");
+  }
+
+  // 1. Read and check everything that stays, changing nothing yet: a failed resume leaves
+  //    the directory as it was.
+  std::vector<fs::path> stale;
+  std::vector<int> grid_kept;
+  for (const auto& entry : fs::directory_iterator(dir, ec)) {
+    const std::string name = entry.path().filename().string();
+    int frame = -1;
+    if (!output_file(name, &frame) || name == "particles.xmf" || name == "grid.xmf") continue;
+    if (frame < 0 || frame >= resume.frames_kept) {
+      stale.push_back(entry.path());  // a later frame, or a temporary
+    } else if (name.rfind("grid_", 0) == 0) {
+      grid_kept.push_back(frame);
+    }
+  }
+  if (ec) throw std::runtime_error(context + ": cannot list: " + ec.message());
+  std::sort(grid_kept.begin(), grid_kept.end());
+
+  auto check_step = [&](const std::string& path, long step) {
+    if (step > resume.last_step) {
+      throw std::runtime_error(path + ": written at step " + std::to_string(step) + ", after the step " +
+                               std::to_string(resume.last_step) + " to resume from");
+    }
+  };
+  std::vector<ParticleFrameInfo> particle_frames;
+  for (int k = 0; k < resume.frames_kept; ++k) {
+    const std::string path = (dir / frame_file_name(k)).string();
+    if (!fs::exists(path, ec)) {
+      throw std::runtime_error(path + ": missing (frames 0 to " + std::to_string(resume.frames_kept - 1) +
+                               " are to be kept)");
+    }
+    particle_frames.push_back(read_particle_frame(path, dim_));
+    check_step(path, particle_frames.back().attributes.step);
+  }
+  std::vector<GridFrameInfo> grid_frames;
+  for (int k : grid_kept) {
+    const std::string path = (dir / grid_file_name(k)).string();
+    grid_frames.push_back(read_grid_frame(path, dim_));
+    check_step(path, grid_frames.back().attributes.step);
+  }
+  const fs::path csv = dir / "diagnostics.csv";
+  const std::string diagnostics = kept_diagnostics(csv, dim_, resume.last_step);
+
+  // 2. Drop what the stopped run wrote after the checkpoint, then rewrite the indexes and
+  //    diagnostics.csv (each atomically) to hold just what stays.
+  for (const fs::path& path : stale) {
+    if (!fs::remove(path, ec) && ec) {
+      throw std::runtime_error(path.string() + ": cannot remove: " + ec.message());
+    }
+  }
+  for (int k = 0; k < resume.frames_kept; ++k) {
+    const ParticleFrameInfo& f = particle_frames[std::size_t(k)];
+    remember_frame(k, f.attributes.step, f.attributes.time, f.n_total, f.fields);
+  }
+  for (std::size_t i = 0; i < grid_kept.size(); ++i) {
+    const GridFrameInfo& f = grid_frames[i];
+    remember_grid_frame(grid_kept[i], f.attributes.step, f.attributes.time, f.geometry);
+  }
+  for (const char* name : {"particles.xmf", "grid.xmf"}) {
+    const bool listed = name[0] == 'p' ? !frames_.empty() : !grid_frames_.empty();
+    if (listed) continue;
+    if (!fs::remove(dir / name, ec) && ec) {
+      throw std::runtime_error((dir / name).string() + ": cannot remove: " + ec.message());
+    }
+  }
+  if (!frames_.empty()) write_xdmf();
+  if (!grid_frames_.empty()) write_grid_xdmf();
+  write_text_file_atomically(csv, diagnostics);
+  diagnostics_.open(csv, std::ios::app);
+  if (!diagnostics_) throw std::runtime_error(csv.string() + ": cannot open for appending: " + std::strerror(errno));
 }
 
 Output::~Output() = default;
@@ -722,8 +1147,14 @@ void Output::write_grid(int frame, long step, double time, const GridBlock& bloc
   });
   // 3. Rename into place once complete, then rewrite the index.
   publish(comm_, error, tmp_path, final_path, file);
-  GridFrame entry{frame, time, step, block};
-  entry.geometry.data = nullptr;
+  remember_grid_frame(frame, step, time, block);
+  run_on_root(comm_, file, [&] { write_grid_xdmf(); });
+}
+
+void Output::remember_grid_frame(int frame, long step, double time, const GridBlock& geometry) {
+  GridFrame entry{frame, time, step, geometry};
+  entry.geometry.data = nullptr;  // the caller's buffer is not ours to keep
+  // Rewriting a frame number (e.g. after a restart) replaces its entry.
   grid_frames_.erase(std::remove_if(grid_frames_.begin(), grid_frames_.end(),
                                     [&](const GridFrame& f) { return f.frame == frame; }),
                      grid_frames_.end());
@@ -732,7 +1163,6 @@ void Output::write_grid(int frame, long step, double time, const GridBlock& bloc
                    [](const GridFrame& a, const GridFrame& b) {
                      return a.time < b.time || (a.time == b.time && a.frame < b.frame);
                    });
-  run_on_root(comm_, file, [&] { write_grid_xdmf(); });
 }
 
 void Output::write_grid_xdmf() {

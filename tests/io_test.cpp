@@ -15,6 +15,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <locale>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -544,6 +545,207 @@ TEST(Output, BadGridThrowsOnEveryRank) {
   EXPECT_TRUE(fs::exists(fs::path(dir) / "grid_000001.h5"));
   const std::string xmf = read_text(fs::path(dir) / "grid.xmf");
   EXPECT_EQ(count_of(xmf, "GridType=\"Uniform\""), 1u) << xmf;
+}
+
+// ---------------------------------------------------------------------------------------
+// Resuming an output directory (Output's Resume constructor): a run writes frames 0, 1, 2,
+// is "restarted" from a checkpoint after frame 1 and writes a different frame 2. The result
+// must be what a run writing frames 0, 1 and the new 2 in one go writes.
+
+/// Writes frame k with the particles, grid and diagnostics row of `contents[k]` (a frame
+/// number of the fake data above, so that a frame's content can differ from its number's).
+void write_run(firn::Output& out, int dim, const std::vector<int>& contents, int first = 0) {
+  const int rank = rank_of(), size = size_of();
+  for (std::size_t i = 0; i < contents.size(); ++i) {
+    const int k = first + int(i), c = contents[i];
+    const Particles mine(dim, rank, size, c);
+    out.write_particles(k, frame_step(c), frame_time(c), mine.size(), mine.fields());
+    const GridCase g = grid_case(dim, c);
+    out.write_grid(k, frame_step(c), frame_time(c), g.block);
+    out.append_diagnostics(diagnostics_row(c));
+  }
+}
+
+/// A time as the XDMF index writes it.
+std::string xmf_time(double t) {
+  std::ostringstream s;
+  s.imbue(std::locale::classic());
+  s.precision(17);
+  s << "<Time Value=\"" << t << "\"/>";
+  return s.str();
+}
+
+std::vector<std::string> lines_of(const std::string& text) {
+  std::vector<std::string> lines;
+  std::stringstream s(text);
+  for (std::string line; std::getline(s, line);) lines.push_back(line);
+  return lines;
+}
+
+double attribute_time(const fs::path& path) {
+  hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  EXPECT_GE(file, 0) << path;
+  if (file < 0) return -1;
+  const double t = read_attribute<double>(file, "time");
+  H5Fclose(file);
+  return t;
+}
+
+class ResumeOutput : public ::testing::TestWithParam<int> {};
+
+TEST_P(ResumeOutput, KeepsFramesDropsLaterOnesAndContinues) {
+  const int dim = GetParam(), size = size_of(), rank = rank_of();
+  const std::string dir = scratch("resume" + std::to_string(dim) + "d");
+  const std::string ref = scratch("resume_ref" + std::to_string(dim) + "d");
+  {
+    firn::Output out(MPI_COMM_WORLD, dir, dim);
+    write_run(out, dim, {0, 1, 2});
+  }
+  if (rank == 0) {
+    // Temporaries a killed run may leave behind.
+    for (const char* name : {"particles_000003.h5.tmp", "grid.xmf.tmp"}) std::ofstream(fs::path(dir) / name) << "partial";
+    std::ofstream(fs::path(dir) / "diagnostics.csv", std::ios::app) << "3007,1.1";  // a row cut short
+  }
+  MPI_Barrier(MPI_COMM_WORLD);
+  {
+    firn::Output out(MPI_COMM_WORLD, dir, dim, firn::Output::Resume{2, frame_step(1)});
+    MPI_Barrier(MPI_COMM_WORLD);
+    if (rank == 0) {  // EXPECT only: every rank must reach the writes below
+      for (const char* name : {"particles_000002.h5", "grid_000002.h5", "particles_000003.h5.tmp", "grid.xmf.tmp"})
+        EXPECT_FALSE(fs::exists(fs::path(dir) / name)) << name;
+      for (const char* name : {"particles_000001.h5", "grid_000001.h5"})
+        EXPECT_TRUE(fs::exists(fs::path(dir) / name)) << name;
+      // The indexes already list just the kept frames.
+      for (const char* name : {"particles.xmf", "grid.xmf"}) {
+        const std::string xmf = read_text(fs::path(dir) / name);
+        EXPECT_EQ(count_of(xmf, "GridType=\"Uniform\""), 2u) << name << "\n" << xmf;
+        EXPECT_EQ(count_of(xmf, xmf_time(frame_time(2))), 0u) << name << "\n" << xmf;
+      }
+      const auto rows = lines_of(read_text(fs::path(dir) / "diagnostics.csv"));
+      EXPECT_EQ(rows.size(), 3u);
+    }
+    write_run(out, dim, {5}, 2);  // the new frame 2
+  }
+  {
+    firn::Output out(MPI_COMM_WORLD, ref, dim);
+    write_run(out, dim, {0, 1, 5});
+  }
+  MPI_Barrier(MPI_COMM_WORLD);
+  if (rank != 0) return;
+
+  // The indexes and diagnostics are exactly those of the uninterrupted run (file names in
+  // them are relative, so the two directories' files can be compared as they are).
+  for (const char* name : {"particles.xmf", "grid.xmf", "diagnostics.csv"}) {
+    EXPECT_EQ(read_text(fs::path(dir) / name), read_text(fs::path(ref) / name)) << name;
+  }
+  const std::string xmf = read_text(fs::path(dir) / "particles.xmf");
+  EXPECT_EQ(count_of(xmf, "GridType=\"Uniform\""), 3u) << xmf;
+  EXPECT_EQ(count_of(xmf, xmf_time(frame_time(5))), 1u) << xmf;
+  EXPECT_EQ(count_of(xmf, xmf_time(frame_time(2))), 0u) << xmf;
+  EXPECT_EQ(count_of(xmf, "<Attribute "), 3u * 7u) << xmf;
+  const std::string grid_xmf = read_text(fs::path(dir) / "grid.xmf");
+  EXPECT_EQ(count_of(grid_xmf, "GridType=\"Uniform\""), 3u) << grid_xmf;
+  EXPECT_EQ(count_of(grid_xmf, xmf_time(frame_time(5))), 1u) << grid_xmf;
+
+  // The kept frames are untouched, frame 2 holds the new content (the old one is gone).
+  expect_frame_file(fs::path(dir) / "particles_000000.h5", dim, size, 0);
+  expect_frame_file(fs::path(dir) / "particles_000001.h5", dim, size, 1);
+  expect_frame_file(fs::path(dir) / "particles_000002.h5", dim, size, 5);
+  EXPECT_EQ(attribute_time(fs::path(dir) / "grid_000001.h5"), frame_time(1));
+  EXPECT_EQ(attribute_time(fs::path(dir) / "grid_000002.h5"), frame_time(5));
+  expect_no_tmp_files(dir);
+
+  // diagnostics.csv: the header, the rows of frames 0 and 1, then the new row.
+  const auto rows = lines_of(read_text(fs::path(dir) / "diagnostics.csv"));
+  ASSERT_EQ(rows.size(), 4u);
+  EXPECT_EQ(rows[0].rfind("step,time,dt,", 0), 0u) << rows[0];
+  const long steps[] = {frame_step(0), frame_step(1), frame_step(5)};
+  for (int r = 0; r < 3; ++r) EXPECT_EQ(std::stol(rows[r + 1]), steps[r]) << rows[r + 1];
+}
+
+INSTANTIATE_TEST_SUITE_P(Dims, ResumeOutput, ::testing::Values(2, 3),
+                         [](const auto& info) { return std::to_string(info.param) + "D"; });
+
+TEST(ResumeOutput, KeepingNothingLeavesTheHeader) {
+  const std::string dir = scratch("resume_nothing");
+  {
+    firn::Output out(MPI_COMM_WORLD, dir, 2);
+    write_run(out, 2, {0, 1});
+  }
+  { firn::Output out(MPI_COMM_WORLD, dir, 2, firn::Output::Resume{0, -1}); }
+  if (rank_of() != 0) return;
+  for (const auto& entry : fs::directory_iterator(dir)) {
+    EXPECT_EQ(entry.path().filename(), "diagnostics.csv") << "left: " << entry.path();
+  }
+  const auto rows = lines_of(read_text(fs::path(dir) / "diagnostics.csv"));
+  ASSERT_EQ(rows.size(), 1u);
+  EXPECT_EQ(rows[0].rfind("step,time,dt,", 0), 0u) << rows[0];
+}
+
+/// Resuming `dir` as `resume` must throw on every rank, naming `names_file` and saying `says`.
+void expect_resume_fails(const std::string& dir, int dim, firn::Output::Resume resume, const std::string& names_file,
+                         const std::string& says) {
+  try {
+    firn::Output out(MPI_COMM_WORLD, dir, dim, resume);
+    ADD_FAILURE() << "no exception resuming " << dir;
+  } catch (const std::runtime_error& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find(names_file), std::string::npos) << what;
+    EXPECT_NE(what.find(says), std::string::npos) << what;
+  }
+}
+
+TEST(ResumeOutput, BadDirectoryOrFrameFailsOnEveryRankAndChangesNothing) {
+  const int rank = rank_of();
+  const std::string dir = scratch("resume_bad");
+  {
+    firn::Output out(MPI_COMM_WORLD, dir, 2);
+    write_run(out, 2, {0, 1, 2});
+  }
+  const fs::path frame1 = fs::path(dir) / "particles_000001.h5", grid0 = fs::path(dir) / "grid_000000.h5";
+  const std::string csv = (fs::path(dir) / "diagnostics.csv").string();
+  std::string frame1_bytes, grid0_bytes, csv_text;
+  if (rank == 0) {
+    frame1_bytes = read_text(frame1);
+    grid0_bytes = read_text(grid0);
+    csv_text = read_text(csv);
+  }
+  auto on_rank0 = [&](auto&& change) {
+    if (rank == 0) change();
+    MPI_Barrier(MPI_COMM_WORLD);
+  };
+
+  expect_resume_fails(dir + "/none", 2, {1, 0}, dir + "/none", "does not exist");
+  expect_resume_fails(dir, 2, {4, frame_step(3)}, dir + "/particles_000003.h5", "missing");
+  expect_resume_fails(dir, 2, {2, frame_step(0)}, frame1.string(), "after the step");
+  expect_resume_fails(dir, 3, {2, frame_step(1)}, dir + "/particles_000000.h5", "2-D frame");
+
+  // A frame file that is no HDF5 file, and one cut short.
+  on_rank0([&] { std::ofstream(frame1, std::ios::trunc) << "not an HDF5 file"; });
+  expect_resume_fails(dir, 2, {2, frame_step(1)}, frame1.string(), "H5Fopen");
+  on_rank0([&] {
+    std::ofstream(frame1, std::ios::binary | std::ios::trunc) << frame1_bytes;
+    std::ofstream(grid0, std::ios::binary | std::ios::trunc) << grid0_bytes.substr(0, grid0_bytes.size() / 2);
+  });
+  expect_resume_fails(dir, 2, {2, frame_step(1)}, grid0.string(), "failed");
+  on_rank0([&] { std::ofstream(grid0, std::ios::binary | std::ios::trunc) << grid0_bytes; });
+
+  // diagnostics.csv: another header, a row that is not one.
+  on_rank0([&] { std::ofstream(csv, std::ios::trunc) << "time,step\n"; });
+  expect_resume_fails(dir, 2, {2, frame_step(1)}, csv, "header");
+  on_rank0([&] {
+    std::ofstream(csv, std::ios::trunc) << csv_text.substr(0, csv_text.find('\n') + 1) << "oops,1\n";
+  });
+  expect_resume_fails(dir, 2, {2, frame_step(1)}, csv, "line 2");
+  on_rank0([&] { std::ofstream(csv, std::ios::trunc) << csv_text; });
+
+  // Nothing was changed by the failed attempts, and the repaired directory resumes.
+  if (rank == 0) {
+    EXPECT_TRUE(fs::exists(fs::path(dir) / "particles_000002.h5"));
+    EXPECT_EQ(count_of(read_text(fs::path(dir) / "particles.xmf"), "GridType=\"Uniform\""), 3u);
+  }
+  EXPECT_NO_THROW(firn::Output(MPI_COMM_WORLD, dir, 2, firn::Output::Resume{2, frame_step(1)}));
+  if (rank == 0) EXPECT_FALSE(fs::exists(fs::path(dir) / "particles_000002.h5"));
 }
 
 TEST(Output, UncreatableDirectoryThrowsOnEveryRank) {

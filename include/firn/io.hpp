@@ -56,8 +56,35 @@ void check_output_directory(const std::string& directory);
 class Output {
  public:
   /// Collective. Creates `directory` if needed, removes an earlier run's particles_*.h5,
-  /// particles.xmf, grid_*.h5 and grid.xmf from it; rank 0 opens diagnostics.csv (truncating).
+  /// particles.xmf, grid_*.h5 and grid.xmf (and their .tmp files) from it; rank 0 opens
+  /// diagnostics.csv (truncating).
   Output(MPI_Comm comm, std::string directory, int dim);
+
+  /// What a resumed Output keeps of an earlier run (e.g. one restarted from a checkpoint
+  /// taken after frame frames_kept - 1, at step last_step).
+  struct Resume {
+    int frames_kept = 0;  // frames 0 .. frames_kept - 1 stay
+    long last_step = 0;   // the last step whose diagnostics row stays
+  };
+
+  /// Collective. Continues the output an earlier Output wrote into the existing `directory`:
+  ///  - particles_NNNNNN.h5 of frames 0 .. frames_kept - 1 must exist and stay, and so do
+  ///    grid_NNNNNN.h5 of those frames where they exist (grid output may have been off);
+  ///    frame files from frames_kept on and left-over .tmp files of frames and indexes (written
+  ///    after the checkpoint by the run that stopped) are removed;
+  ///  - the frame lists are rebuilt from the kept files (attributes time, step, dim and
+  ///    particles; the datasets' names, types and shapes, in the order they were written,
+  ///    which frame files record; a grid's nodes, origin and spacing), and particles.xmf and
+  ///    grid.xmf are rewritten to list just those frames (removed if there are none); the
+  ///    next write_particles or write_grid adds its frame to them;
+  ///  - diagnostics.csv keeps its header and its rows of steps <= last_step (a last row cut
+  ///    short by the stop goes too), and append_diagnostics adds rows after them.
+  /// Rank 0 reads the files and the frame lists are broadcast, so every rank holds the same
+  /// state. Nothing is changed unless all of it can be read: a missing directory, a missing,
+  /// unreadable or inconsistent kept frame (other dim, step after last_step, ...) or a
+  /// diagnostics.csv with another header or an unreadable row throws std::runtime_error
+  /// naming the file, on every rank. Throws std::invalid_argument for frames_kept < 0.
+  Output(MPI_Comm comm, std::string directory, int dim, const Resume& resume);
   ~Output();
   Output(const Output&) = delete;
   Output& operator=(const Output&) = delete;
@@ -100,7 +127,9 @@ class Output {
     long step;
     GridBlock geometry;  // nodes, origin, spacing (start/size/data unused)
   };
+  void remember_grid_frame(int frame, long step, double time, const GridBlock& geometry);
   void write_grid_xdmf();  // rank 0 only; atomically rewrites grid.xmf from grid_frames_
+  void resume_on_root(const Resume& resume);  // the resume's file work; rank 0 only
 
   MPI_Comm comm_;
   int rank_ = 0;
