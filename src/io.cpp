@@ -2,10 +2,11 @@
 // the XDMF 2 indexes that ParaView opens, and diagnostics.csv. See io.hpp for the contract.
 //
 // Error policy: every HDF5 and MPI call is checked and a failure becomes a
-// std::runtime_error (MPI: firn::RunError, via FIRN_MPI_IN) naming the file and the call. Steps that only some ranks perform (rank
-// 0's mkdir, rename, XDMF and CSV writes) and local argument checks are followed by an
-// agreement step (firn/collective.hpp) so that every rank throws the same message instead of the
-// others hanging in the next collective call.
+// std::runtime_error naming the file and the call (MPI calls through FIRN_MPI_IN, whose
+// firn::RunError is one). Steps that only some ranks perform (rank 0's mkdir, rename, XDMF
+// and CSV writes, a resume's reading) and local argument checks are followed by an agreement
+// step (firn/collective.hpp) so that every rank throws the same message instead of the others
+// hanging in the next collective call.
 #include "firn/io.hpp"
 
 #include <hdf5.h>
