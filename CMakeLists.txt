@@ -39,7 +39,7 @@ target_include_directories(firn_scene PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
 # The scene reader reads each material model's keys from its header (materials/registry.hpp): Eigen headers.
 target_link_libraries(firn_scene PUBLIC tomlplusplus::tomlplusplus Eigen3::Eigen)
 
-add_library(firn_io src/io.cpp)
+add_library(firn_io src/io.cpp src/collective.cpp src/xdmf.cpp)
 target_include_directories(firn_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(firn_io PUBLIC MPI::MPI_CXX hdf5::hdf5)
 
