@@ -48,8 +48,16 @@ add_library(firn_core
   src/grid.cpp
   src/transfer.cpp
   src/grid_update.cpp
+  src/integrator.cpp
   src/boundary.cpp
+  src/seeding.cpp
+  src/layout.cpp
+  src/diagnostics.cpp
+  src/frames.cpp
+  src/run_state.cpp
+  src/signals.cpp
   src/simulation.cpp
+  src/run.cpp
   src/grid_output.cpp
 )
 target_include_directories(firn_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

@@ -18,7 +18,8 @@
 #include "firn/collective.hpp"
 #include "firn/io.hpp"
 #include "firn/scene.hpp"
-#include "firn/simulation.hpp"
+#include "firn/run.hpp"
+#include "firn/signals.hpp"
 
 namespace {
 

@@ -47,6 +47,13 @@ const char* to_string(Transfer t) {
   return "?";
 }
 
+const char* to_string(TimeIntegrator i) {
+  switch (i) {
+    case TimeIntegrator::explicit_euler: return "explicit";
+  }
+  return "?";
+}
+
 const char* to_string(Shape s) {
   switch (s) {
     case Shape::box: return "box";
@@ -150,7 +157,7 @@ DomainSpec read_domain(const TomlReader& c, const toml::table& t) {
 
 TimeSpec read_time(const TomlReader& c, const toml::table& t) {
   const std::string p = "time";
-  c.check_keys(t, p, {"end", "cfl", "dt_max", "dt"});
+  c.check_keys(t, p, {"end", "cfl", "dt_max", "dt", "integrator"});
   TimeSpec s;
   s.end = c.number(t, "end", p, std::nullopt, positive());
   s.cfl = c.number(t, "cfl", p, 0.4, Range{0, 1, false, true});
@@ -162,6 +169,8 @@ TimeSpec read_time(const TomlReader& c, const toml::table& t) {
              show(*t.get("dt")) + " is larger than time.end = " + format_number(s.end) +
                  " (allowed: 0 < dt <= end)");
   }
+  s.integrator = c.choice(t, "integrator", p, {TimeIntegrator::explicit_euler},
+                          std::optional<TimeIntegrator>(TimeIntegrator::explicit_euler));
   return s;
 }
 

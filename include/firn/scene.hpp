@@ -30,6 +30,8 @@ enum class WallType { sticky, slip, separate };
 /// or PETSc's default of equal numbers of nodes.
 enum class Balance { particles, nodes };
 enum class Transfer { mls, apic, pic, flip };
+/// The grid update of a step (integrator.hpp): "explicit" (the implicit one is to come).
+enum class TimeIntegrator { explicit_euler };
 enum class Shape { box, sphere, cylinder };
 enum class ColliderShape { plane, sphere, box, cylinder };
 
@@ -56,6 +58,7 @@ struct TimeSpec {
   double cfl = 0.4;
   double dt_max = 1e-3;
   std::optional<double> dt;  // fixed step; when set, cfl is not used
+  TimeIntegrator integrator = TimeIntegrator::explicit_euler;
 };
 
 struct PhysicsSpec {
@@ -139,6 +142,7 @@ Scene load_scene(const std::string& path, const std::vector<std::string>& overri
 const char* to_string(WallType);
 const char* to_string(Balance);
 const char* to_string(Transfer);
+const char* to_string(TimeIntegrator);
 const char* to_string(Shape);
 const char* to_string(ColliderShape);
 

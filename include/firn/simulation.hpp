@@ -1,49 +1,57 @@
-// The time loop: one explicit MPM step reads like the algorithm (see DESIGN.md), dt control,
-// diagnostics, output and the progress line. How each stage works lives in its own module.
+// The time loop. One step reads like the algorithm (docs/ARCHITECTURE.md, "One step"):
+//   keep the layout (rebalance, sort)  ->  grid update (the integrator: P2G, sum, update,
+//   boundaries)  ->  gather, G2P  ->  migrate.
+// The run state (time, step, dt controller, output schedule) lives in one RunState; how each
+// stage works lives in its own module (seeding, layout, integrator, transfer, frames,
+// diagnostics).
 #pragma once
 
-#include <functional>
 #include <memory>
-#include <string>
 #include <vector>
 
 #include "firn/boundary.hpp"
+#include "firn/diagnostics.hpp"
 #include "firn/grid.hpp"
+#include "firn/integrator.hpp"
 #include "firn/io.hpp"
 #include "firn/materials.hpp"
 #include "firn/particles.hpp"
+#include "firn/run_state.hpp"
 #include "firn/scene.hpp"
 #include "firn/transfer.hpp"
 
 namespace firn {
 
-/// Global (all-rank) totals of the particle state.
-struct Totals {
-  unsigned long long particles = 0, max_per_rank = 0;
-  double mass = 0;
-  double momentum[3] = {0, 0, 0};
-  double kinetic = 0, elastic = 0, gravitational = 0;
-  double max_speed = 0;
-};
-
 template <int dim>
 class Simulation {
  public:
-  /// Collective: builds the grid and creates each rank's own particles from the scene's bodies.
-  Simulation(MPI_Comm comm, const Scene& scene);
+  /// lattice: every rank creates its own particles of the scene's bodies; none: no particles
+  /// (a restart fills them in, then calls restore()).
+  enum class Seeding { lattice, none };
+
+  /// Collective: builds the materials, the grid (split at equal shares of the seeded particles
+  /// with domain.balance = "particles"), the boundaries and the integrator, and seeds.
+  Simulation(MPI_Comm comm, const Scene& scene, Seeding seeding = Seeding::lattice);
   ~Simulation();
 
-  /// One explicit step of size dt (collective). Throws RunError if the step blew up.
+  /// One step of size dt (collective). Throws StepFailure if the step blew up.
   void step(double dt);
   /// The next step size: fixed, or cfl dx / (max speed + wave speed) capped by dt_max.
   double stable_dt() const;
-  /// The whole run to time.end, writing frames and diagnostics to `out` (may be null).
+  /// The run from the current state to time.end, writing frames and diagnostics to `out` (may
+  /// be null). Throws Interrupted after a stop signal (the frame is written first).
   void run(Output* out);
 
-  /// Collective reductions and output helpers.
+  /// Collective reductions and output.
   Totals totals() const;
-  void write_frame(Output& out, int frame) const;
   DiagnosticsRow diagnostics_row(double dt) const;
+  /// Writes the current state as the next frame (state().frame) and counts it.
+  void write_frame(Output& out);
+
+  /// The run state, and its restoration (checkpoint/restart; collective: the max speed is
+  /// taken as the restored value on every rank).
+  const RunState& state() const { return state_; }
+  void restore(const RunState& state) { state_ = state; }
 
   const Particles<dim>& particles() const { return particles_; }
   Particles<dim>& particles() { return particles_; }
@@ -51,25 +59,19 @@ class Simulation {
   Grid<dim>& grid() { return *grid_; }
   const std::vector<Material<dim>>& materials() const { return materials_; }
   const Scene& scene() const { return scene_; }
-  double time() const { return time_; }
-  long steps() const { return steps_; }
-  double stepping_seconds() const { return stepping_seconds_; }
-  double particle_steps() const { return particle_steps_; }
+  double time() const { return state_.time; }
+  long steps() const { return state_.step; }
+  double stepping_seconds() const { return state_.stepping_seconds; }
+  double particle_steps() const { return state_.particle_steps; }
 
  private:
-  /// f(body, position, id) for every lattice point of every body this rank owns.
-  template <class F>
-  void for_each_owned_lattice_point(F&& f) const;
-  /// The split of the nodes that gives every rank an equal share of the particles whose
-  /// positions for_each_position(g) hands to g (collective; empty: keep PETSc's split).
-  template <class F>
-  typename Grid<dim>::Ranges particle_balanced_ranges(F&& for_each_position) const;
   /// domain.rebalance_interval: if the particle counts per rank have drifted apart, a new split
   /// of equal shares, and every particle moved to its new owner (collective).
   void rebalance_if_needed();
-  void create_particles();
-  void sort_particles();
-  void report_failure(const G2PReport& report, double dt) const;
+  /// The grid and what depends on its split (boundaries, migrator), for `ranges`.
+  void build_grid(const typename Grid<dim>::Ranges& ranges);
+  void report_failure(std::size_t bad, const char* problem, double dt) const;
+  void print_progress(double wall_seconds, double dt) const;
 
   MPI_Comm comm_;
   int rank_ = 0, size_ = 1;
@@ -78,28 +80,16 @@ class Simulation {
   std::unique_ptr<Grid<dim>> grid_;
   std::unique_ptr<Boundaries<dim>> boundaries_;
   std::unique_ptr<Migrator<dim>> migrator_;
+  std::unique_ptr<Integrator<dim>> integrator_;
   Particles<dim> particles_;
   TransferSettings transfer_;
   Vec<dim> gravity_, lower_, upper_;
   double max_wave_speed_ = 0;
-  double max_speed_ = 0;  // global, after the last step
-  double time_ = 0;
-  long steps_ = 0;
-  double stepping_seconds_ = 0, particle_steps_ = 0;
+  RunState state_;
   std::vector<typename Migrator<dim>::Leaver> leavers_;  // scratch: who leaves this step, and where to
-  bool stop_requested_ = false;
+  bool stop_requested_ = false;    // agreed in the step's reduction
+  bool progress_wanted_ = false;   // rank 0's clock says a progress line is due (its input)
+  bool progress_agreed_ = false;   // agreed in the step's reduction: print one now
 };
-
-/// SIGTERM, SIGINT and SIGUSR1 ask the run to stop: it finishes the step, writes a frame and
-/// throws Interrupted on every rank (at a job's wall-time limit the output stays complete).
-void install_stop_handlers();
-bool stop_signal();
-
-/// Run a parsed scene (dispatches on dim). Returns the process exit status.
-struct RunOptions {
-  bool check_only = false;            // validate, describe, exit
-  std::function<void()> after_setup;  // called once everything is built, before any output
-};
-int run_scene(MPI_Comm comm, const Scene& scene, const RunOptions& options);
 
 }  // namespace firn

@@ -1,0 +1,32 @@
+// Everything the next step depends on besides the particles and the scene: the time, the step
+// count, the time-step controller's input, the output schedule. Simulation owns one RunState;
+// a checkpoint saves it with write_run_state() and a restart reads it back with
+// read_run_state(), so a restarted run takes the same next step as the run it continues.
+// (Jitter is a function of the body's seed and the particle id applied at seeding only, and
+// the domain split is recomputed from the particles: neither is state.)
+#pragma once
+
+#include <string>
+
+namespace firn {
+
+struct RunState {
+  double time = 0;             // simulated seconds
+  long step = 0;               // steps taken
+  double dt = 0;               // size of the last step (0 before the first)
+  double max_speed = 0;        // fastest particle after the last step: the CFL controller's input
+  int frame = 0;               // frames written so far (= the next frame's number)
+  double next_output = 0;      // simulated time of the next frame
+  bool frame_written = false;  // the current state is already in a frame
+  double stepping_seconds = 0;  // wall seconds spent stepping (throughput in the summary line)
+  double particle_steps = 0;    // particles x steps taken (the same)
+};
+
+/// The state as text, one "key = value" line each, doubles in hexadecimal (exact).
+std::string write_run_state(const RunState& state);
+
+/// Reads what write_run_state() wrote. Throws std::runtime_error naming `source` and the key
+/// on a missing, repeated, unknown or malformed entry.
+RunState read_run_state(const std::string& text, const std::string& source);
+
+}  // namespace firn

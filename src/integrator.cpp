@@ -1,0 +1,54 @@
+#include "firn/integrator.hpp"
+
+#include "firn/grid_update.hpp"
+#include "firn/timing.hpp"
+
+namespace firn {
+
+namespace {
+
+/// Symplectic Euler on the grid (Stomakhin et al. 2013, Hu et al. 2018): the stress force
+/// enters as an impulse in the P2G, then v = p / m + dt g.
+template <int dim>
+class ExplicitIntegrator final : public Integrator<dim> {
+ public:
+  void update_grid(const StepInputs<dim>& in, Grid<dim>& grid) override {
+    static const PetscLogEvent p2g_event = register_log_event("FirnP2G");
+    static const PetscLogEvent scatter_event = register_log_event("FirnScatterAdd");
+    static const PetscLogEvent update_event = register_log_event("FirnGridUpdate");
+    static const PetscLogEvent boundary_event = register_log_event("FirnBoundaries");
+    {
+      LogScope scope(p2g_event);
+      double* local = grid.begin_p2g();
+      p2g_explicit<dim>(in.particles, in.materials, in.transfer, in.dt, grid, local);
+    }
+    double* owned;
+    {
+      LogScope scope(scatter_event);
+      owned = grid.scatter_add();
+    }
+    {
+      LogScope scope(update_event);
+      explicit_grid_update<dim>(grid, in.dt, in.gravity, in.damping, in.transfer.scheme == Transfer::flip, owned);
+    }
+    {
+      LogScope scope(boundary_event);
+      in.boundaries.apply(grid, owned, in.time);  // moving colliders where they are at the step's start
+    }
+  }
+};
+
+}  // namespace
+
+template <int dim>
+std::unique_ptr<Integrator<dim>> make_integrator(TimeIntegrator type) {
+  switch (type) {
+    case TimeIntegrator::explicit_euler: break;
+  }
+  return std::make_unique<ExplicitIntegrator<dim>>();
+}
+
+template std::unique_ptr<Integrator<2>> make_integrator<2>(TimeIntegrator);
+template std::unique_ptr<Integrator<3>> make_integrator<3>(TimeIntegrator);
+
+}  // namespace firn
