@@ -13,6 +13,8 @@ CHECK is one of:
   bad_np     a bad scene on several ranks: non-zero exit, the message printed once
   signal     SIGTERM to mpirun mid-run (a job's wall-time limit): every rank stops after the
              step, writes a last frame, says so; the output is complete and readable
+  progress   progress lines (output.progress_seconds tiny: one per step) on N ranks report the
+             particles of all ranks, as the summary line does, not rank 0's share
 """
 import argparse
 import os
@@ -173,9 +175,25 @@ def check_signal(args, work):
     print("PASS signal:", m.group(0))
 
 
+def check_progress(args, work):
+    out = os.path.join(work, "out")
+    p = run(args, args.ranks, ["--output", out, "--set", "time.end=0.01", "--set", "output.progress_seconds=1e-9"],
+            work)
+    summary = SUMMARY.search(p.stdout)
+    lines = re.findall(r"^step (\d+)  t = \S+ / \S+ s  dt = \S+ s  particles (\d+)  wall \S+ s  ETA \S+ s$", p.stdout,
+                       re.M)
+    if p.returncode != 0 or not summary or not lines:
+        fail("no progress lines or no summary line", p)
+    total = int(summary.group(2))
+    wrong = [(step, n) for step, n in lines if int(n) != total]
+    if wrong or len(lines) < 2:
+        fail(f"{len(lines)} progress lines; these do not report all {total} particles: {wrong[:5]}", p)
+    print(f"PASS progress: {len(lines)} lines, each with all {total} particles")
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("check", choices=["output", "blowup", "options", "bad_np", "signal"])
+    ap.add_argument("check", choices=["output", "blowup", "options", "bad_np", "signal", "progress"])
     ap.add_argument("firn")
     ap.add_argument("scene")
     ap.add_argument("workdir")
@@ -186,7 +204,7 @@ def main():
     shutil.rmtree(args.workdir, ignore_errors=True)
     os.makedirs(args.workdir)
     checks = {"output": check_output, "blowup": check_blowup, "options": check_options, "bad_np": check_bad_np,
-              "signal": check_signal}
+              "signal": check_signal, "progress": check_progress}
     checks[args.check](args, args.workdir)
 
 

@@ -1,6 +1,6 @@
 # End-to-end runs of the firn command under mpirun (see run_checks.py for what each checks).
 set(FIRN_SMALL_SCENE ${CMAKE_CURRENT_SOURCE_DIR}/scenes/small_2d.toml)
-foreach(check_np output:1 output:2 output:3 blowup:2 options:2 bad_np:2 signal:2)
+foreach(check_np output:1 output:2 output:3 blowup:2 options:2 bad_np:2 signal:2 progress:2 progress:3)
   string(REPLACE ":" ";" parts ${check_np})
   list(GET parts 0 check)
   list(GET parts 1 np)

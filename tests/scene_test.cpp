@@ -817,3 +817,12 @@ TEST(SceneMaterials, HenckyReadsItsOwnKeys) {
   expect_error(edit(kPlastic, "model = \"snow\"", "model = \"hencky\"\npoisson_ratio = 0.5"),
                {"materials.snow.poisson_ratio", "out of range"});
 }
+
+// time.integrator selects the grid update: "explicit" is the default and the only one so far.
+TEST(SceneTime, IntegratorKey) {
+  EXPECT_EQ(parse(kPlastic).time.integrator, firn::TimeIntegrator::explicit_euler);
+  EXPECT_EQ(parse(edit(kPlastic, "end = 1", "end = 1\nintegrator = \"explicit\"")).time.integrator,
+            firn::TimeIntegrator::explicit_euler);
+  expect_error(edit(kPlastic, "end = 1", "end = 1\nintegrator = \"implicit\""),
+               {"time.integrator", "\"implicit\" is not a valid integrator (allowed: explicit)"});
+}
