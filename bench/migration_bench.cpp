@@ -1,7 +1,7 @@
 // Particle migration benchmark: Firn's Migrator<3> against PETSc's DMSwarm (BASIC type,
 // per-point destination in DMSwarmField_rank, DMSwarmMigrate with remove_sent_points).
 //
-// Every rank holds N particles with Firn's 3-D state (x 3, v 3, C 9, F 9, mass, volume0, plastic
+// Every rank holds N particles with Firn's 3-D state (x 3, v 3, C 9, F 9, mass, volume0, one model-state slot
 // doubles, material int32, id uint64). Ranks sit on a periodic process grid (a 1-D chain along x by
 // default, or the 3-D grid MPI_Dims_create picks); a rank's neighbours are the distinct ranks of
 // its 3^3-1 neighbouring grid cells. Each repetition moves a fraction f of every rank's particles
@@ -121,7 +121,9 @@ namespace {
 
 using firn::Particles;
 constexpr int dim = 3;
-constexpr int kDoubles = Particles<dim>::packed_doubles - 2;  // 27 doubles per particle
+// x v C F mass volume0 and one model-state double (a snow scene: J_P): 27 doubles per particle.
+constexpr int kStateWidth = 1;
+constexpr int kDoubles = 2 * dim + 2 * dim * dim + 2 + kStateWidth;
 static_assert(sizeof(PetscInt) == 4, "material is registered as PETSC_INT: needs 32-bit PetscInt");
 
 #define CHK(call)                                                                   \
@@ -138,7 +140,7 @@ std::uint64_t splitmix(std::uint64_t z) {
 }
 
 // The exact state of particle `id`: double component k (0..26, in the order x v C F mass volume0
-// plastic) and its material. Integers up to 2^50 are exact in a double.
+// state) and its material. Integers up to 2^50 are exact in a double.
 double value(std::uint64_t id, int k) { return double(id) + 0.125 * k; }
 std::int32_t material_of(std::uint64_t id) { return std::int32_t(id % 7); }
 
@@ -153,7 +155,7 @@ constexpr std::array<Field, 7> kDoubleFields{{{"x", dim, 0},
                                               {"F", dim * dim, 2 * dim + dim * dim},
                                               {"mass", 1, 2 * dim + 2 * dim * dim},
                                               {"volume0", 1, 2 * dim + 2 * dim * dim + 1},
-                                              {"plastic", 1, 2 * dim + 2 * dim * dim + 2}}};
+                                              {"state", kStateWidth, 2 * dim + 2 * dim * dim + 2}}};
 
 std::vector<double>& firn_field(Particles<dim>& P, int f) {
   switch (f) {
@@ -163,7 +165,7 @@ std::vector<double>& firn_field(Particles<dim>& P, int f) {
     case 3: return P.F;
     case 4: return P.mass;
     case 5: return P.volume0;
-    default: return P.plastic;
+    default: return P.state;
   }
 }
 
@@ -225,6 +227,7 @@ class FirnMethod : public Method {
   FirnMethod(MPI_Comm comm, const std::vector<int>& nbr, const std::vector<std::uint64_t>& ids, bool copy)
       : nbr_(nbr), copy_(copy) {
     FIRN_MPI(MPI_Comm_rank(comm, &rank_));
+    P_.state_width = kStateWidth;
     P_.resize(ids.size());
     for (std::size_t p = 0; p < ids.size(); ++p) {
       for (int f = 0; f < int(kDoubleFields.size()); ++f) {
