@@ -47,6 +47,7 @@ add_library(firn_core
   src/particles.cpp
   src/grid.cpp
   src/transfer.cpp
+  src/transfer_parts.cpp
   src/grid_update.cpp
   src/integrator.cpp
   src/boundary.cpp

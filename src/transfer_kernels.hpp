@@ -1,0 +1,426 @@
+// The P2G/G2P kernel family (transfer.hpp), private to the two files that instantiate it:
+// src/transfer.cpp (the explicit step: p2g_explicit, g2p) and src/transfer_parts.cpp (the
+// separate terms: p2g_inertia, p2g_force). Two translation units rather than one: the
+// compiler's inlining budget is per unit, and the explicit step's kernels keep the code (and
+// the rounding) they had before the separate terms existed.
+#pragma once
+
+#include "firn/transfer.hpp"
+
+#include <cassert>
+#include <cmath>
+#include <cstring>
+#include <type_traits>
+
+// The per-node helpers must be inlined into the particle loops (GCC kept some out of line).
+#define FIRN_INLINE [[gnu::always_inline]] inline
+
+namespace firn {
+// Internal linkage, as in one .cpp: each including file gets its own copies (it instantiates
+// different ones), and the compiler inlines them as it did in a single unit.
+namespace {
+
+/// Strides (in doubles) of the ghosted local array: one node is `dof` doubles, x fastest.
+template <int dim>
+struct LocalLayout {
+  std::array<std::ptrdiff_t, 3> stride;
+  const NodeBox* box;
+  int dof;
+
+  explicit LocalLayout(const Grid<dim>& g) : box(&g.ghosted()), dof(g.dof()) {
+    stride = {dof, dof * box->size[0], dof * box->size[0] * box->size[1]};
+  }
+  FIRN_INLINE std::ptrdiff_t offset(const std::array<PetscInt, 3>& n) const {
+    assert(box->contains(n) && "particle stencil outside the ghosted grid: ownership invariant broken");
+    return std::ptrdiff_t(box->index(n[0], n[1], n[2])) * dof;
+  }
+};
+
+/// A particle's kernel stencil as a 3-D box of nodes (2-D: one layer of weight 1): per axis the
+/// weights, their derivatives (w.r.t. the grid coordinate) and the offsets a - fx of the nodes
+/// from the particle, in cells; and where the box starts in the ghosted local array.
+template <int dim, class Kernel>
+struct Box {
+  static constexpr int n = Kernel::support;
+  static constexpr int nz = dim == 3 ? n : 1;
+  double w[3][n], dw[3][n], d[3][n];
+  std::ptrdiff_t origin;
+
+  FIRN_INLINE Box(const double* x, const Grid<dim>& grid, const LocalLayout<dim>& L) {
+    std::array<PetscInt, 3> base{0, 0, 0};
+    for (int ax = 0; ax < 3; ++ax) {
+      if (ax < dim) {
+        const double xg = grid.grid_coordinate(x, ax);
+        base[ax] = Kernel::base(xg);
+        const double fx = xg - base[ax];
+        Kernel::weights(fx, w[ax], dw[ax]);
+        for (int a = 0; a < n; ++a) d[ax][a] = a - fx;
+      } else {
+        for (int a = 0; a < n; ++a) w[ax][a] = a == 0, dw[ax][a] = 0, d[ax][a] = 0;
+      }
+    }
+    origin = L.offset(base);
+  }
+};
+
+/// Call f(begin, end, model) once per run of consecutive particles with the same material.
+template <int dim, class F>
+void for_each_material_run(const Particles<dim>& P, const std::vector<Material<dim>>& materials, F&& f) {
+  const std::size_t n = P.size();
+  std::size_t begin = 0;
+  while (begin < n) {
+    std::size_t end = begin + 1;
+    while (end < n && P.material[end] == P.material[begin]) ++end;
+    std::visit([&](const auto& model) { f(begin, end, model); }, materials[P.material[begin]]);
+    begin = end;
+  }
+}
+
+// MLS fast path (the default scheme): a node's slots (mass, momentum) are SIMD values, and the
+// per-row constant parts are hoisted, so a node costs a few SIMD operations. 3-D: one vector of
+// four doubles (exactly 1 + dim); 2-D: the mass and a vector of two (a padded four-wide vector
+// needs a split load and store per node in 2-D: measured 1.8x slower there). GCC/Clang vector
+// types rather than Eigen's fixed vectors: with Eigen the accumulators were spilled to the stack
+// every row and reading .tail() back stalled on store forwarding (measured: 12 % of the gather).
+// Same arithmetic as p2g_run / g2p_run with scheme = mls.
+typedef double Lanes4 __attribute__((vector_size(32)));
+typedef double Lanes2 __attribute__((vector_size(16)));
+
+/// 2-D slots: the mass, and the momentum as a two-lane vector.
+struct Slots2 {
+  double m;
+  Lanes2 p;
+  FIRN_INLINE Slots2 operator+(const Slots2& o) const { return {m + o.m, p + o.p}; }
+  FIRN_INLINE Slots2& operator+=(const Slots2& o) { return *this = *this + o; }
+  FIRN_INLINE friend Slots2 operator*(double s, const Slots2& a) { return {s * a.m, s * a.p}; }
+};
+
+template <int dim>
+using Slots = std::conditional_t<dim == 3, Lanes4, Slots2>;
+
+/// Slots from a mass and dim momentum components.
+template <int dim>
+FIRN_INLINE Slots<dim> make_slots(double m, const double* p) {
+  if constexpr (dim == 3)
+    return Lanes4{m, p[0], p[1], p[2]};
+  else
+    return Slots2{m, Lanes2{p[0], p[1]}};
+}
+/// Momentum component i of a slot value.
+template <int dim>
+FIRN_INLINE double momentum(const Slots<dim>& s, int i) {
+  if constexpr (dim == 3)
+    return s[1 + i];
+  else
+    return s.p[i];
+}
+template <int dim>
+FIRN_INLINE Slots<dim> load_slots(const double* node) {
+  Slots<dim> s;
+  if constexpr (dim == 3) {
+    std::memcpy(&s, node, sizeof s);
+  } else {
+    s.m = node[0];
+    std::memcpy(&s.p, node + 1, sizeof s.p);
+  }
+  return s;
+}
+template <int dim>
+FIRN_INLINE void store_slots(double* node, const Slots<dim>& s) {
+  if constexpr (dim == 3) {
+    std::memcpy(node, &s, sizeof s);
+  } else {
+    node[0] = s.m;
+    std::memcpy(node + 1, &s.p, sizeof s.p);
+  }
+}
+
+/// MLS P2G of `terms`: node (a,b,c) gets w (base + sum_j d_j col[j]) with base = (m, m v) and
+/// col[j] = (0, A e_j), A = m C dx (inertia) - scale vol D^-1 tau dx (force), the MLS affine
+/// momentum of Hu et al. 2018, eq. 29 (scale = dt in the explicit step). The force alone is
+/// written as the lanes (0, f) at slot force_slot - 1: the slot before the force gets + 0.
+/// With both terms the force goes into the momentum (force_slot = 1): the fused explicit kernel.
+template <int dim, class Kernel, P2GTerms terms, class Model>
+void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const Model& model, const P2GForce& force,
+             const Grid<dim>& grid, double* local) {
+  constexpr int nm = dim * dim, n = Kernel::support;
+  constexpr bool with_inertia = terms != P2GTerms::force, with_force = terms != P2GTerms::inertia;
+  assert(terms != P2GTerms::inertia_and_force || force.slot == 1);
+  const LocalLayout<dim> L(grid);
+  const double dx = grid.dx(), inv_dx = grid.inv_dx();
+  const double Dinv = Kernel::inertia_inv * inv_dx * inv_dx;
+  const double* Fs = force.deformation ? force.deformation : P.F.data();
+  double* const target = local + (with_inertia ? 0 : force.slot - 1);
+  for (std::size_t p = begin; p < end; ++p) {
+    // The stress first: it may call log/exp, and every SIMD register is caller-saved, so
+    // the stencil weights are computed after it rather than spilled around the call.
+    const Eigen::Map<const Mat<dim>> C(&P.C[nm * p]), F(&Fs[nm * p]);
+    Mat<dim> tau;
+    if constexpr (with_force) tau = model.kirchhoff(F, C, P.model_state(p));
+    const double m = P.mass[p], vol = P.volume0[p];
+    const Box<dim, Kernel> box(&P.x[dim * p], grid, L);
+    // (Built whole, from scalars: lane-by-lane stores read back as a vector stall on store
+    // forwarding.)
+    Mat<dim> A;
+    if constexpr (terms == P2GTerms::inertia_and_force)
+      A = (m * dx) * C - (force.scale * vol * Dinv * dx) * tau;
+    else if constexpr (with_inertia)
+      A = (m * dx) * C;
+    else
+      A = -(force.scale * vol * Dinv * dx) * tau;
+    Slots<dim> base = {};
+    if constexpr (with_inertia) {
+      const double* v = &P.v[dim * p];
+      double mv[dim];
+      for (int i = 0; i < dim; ++i) mv[i] = m * v[i];
+      base = make_slots<dim>(m, mv);
+    }
+    Slots<dim> col[3] = {};
+    for (int j = 0; j < dim; ++j) col[j] = make_slots<dim>(0.0, A.col(j).data());
+    // Along a row node a gets w_a X + (w_a d_a) Y with X = wbc rb, Y = wbc col[0]: two FMAs.
+    double wd0[n];
+    for (int a = 0; a < n; ++a) wd0[a] = box.w[0][a] * box.d[0][a];
+    for (int c = 0; c < Box<dim, Kernel>::nz; ++c)
+      for (int b = 0; b < n; ++b) {
+        const double wbc = box.w[1][b] * box.w[2][c];
+        double* row = target + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
+        const Slots<dim> X = wbc * (base + box.d[1][b] * col[1] + box.d[2][c] * col[2]), Y = wbc * col[0];
+        for (int a = 0; a < n; ++a) {
+          double* node = row + a * L.stride[0];
+          store_slots<dim>(node, load_slots<dim>(node) + box.w[0][a] * X + wd0[a] * Y);
+        }
+      }
+  }
+}
+
+/// Gather for MLS: v = sum w v_i and B = sum w v_i (a - fx)^T.
+template <int dim, class Kernel>
+FIRN_INLINE void gather_mls(const Box<dim, Kernel>& box, const LocalLayout<dim>& L, const double* local,
+                            Vec<dim>& v, Mat<dim>& B) {
+  constexpr int n = Kernel::support;
+  double wd0[n];
+  for (int a = 0; a < n; ++a) wd0[a] = box.w[0][a] * box.d[0][a];
+  Slots<dim> sum = {}, bx = {}, by = {}, bz = {};
+  for (int c = 0; c < Box<dim, Kernel>::nz; ++c)
+    for (int b = 0; b < n; ++b) {
+      const double wbc = box.w[1][b] * box.w[2][c];
+      const double* row = local + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
+      // Row sums first (two FMAs per node, short dependency chains: one FMA chain over all
+      // 27 nodes would make the gather latency-bound), weighted by the row's wbc after.
+      Slots<dim> rs = {}, rx = {};
+      for (int a = 0; a < n; ++a) {
+        const Slots<dim> node = load_slots<dim>(row + a * (1 + dim));
+        rs += box.w[0][a] * node;
+        rx += wd0[a] * node;
+      }
+      const Slots<dim> ws = wbc * rs;
+      sum += ws;
+      bx += wbc * rx;
+      by += box.d[1][b] * ws;
+      bz += box.d[2][c] * ws;
+    }
+  for (int i = 0; i < dim; ++i) {
+    v[i] = momentum<dim>(sum, i);
+    B(i, 0) = momentum<dim>(bx, i);
+    B(i, 1) = momentum<dim>(by, i);
+    if constexpr (dim == 3) B(i, 2) = momentum<dim>(bz, i);
+  }
+}
+
+/// PIC / APIC / FLIP P2G of `terms`. Node momentum: w (m v + A (a - fx)) with the APIC affine
+/// term A (zero for PIC and FLIP); force: f_i = -vol tau grad w_i, written as scale f_i at
+/// force.slot (the explicit step: scale = dt, and into the momentum (slot 1) unless FLIP, which
+/// keeps it apart: it needs the grid velocity before and after the update).
+template <int dim, class Kernel, Transfer scheme, P2GTerms terms, class Model>
+void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const Model& model, const P2GForce& force,
+             const Grid<dim>& grid, double* local) {
+  static_assert(scheme != Transfer::mls, "MLS has its own kernel, p2g_mls");
+  constexpr int nm = dim * dim;
+  constexpr bool affine = scheme == Transfer::apic;
+  constexpr bool inertia_term = terms != P2GTerms::force, with_force = terms != P2GTerms::inertia;
+  const bool into_momentum = inertia_term && with_force && force.slot == 1;  // one sum per node value
+  const LocalLayout<dim> L(grid);
+  const double dx = grid.dx(), inv_dx = grid.inv_dx();
+  const double* Fs = force.deformation ? force.deformation : P.F.data();
+  for (std::size_t p = begin; p < end; ++p) {
+    const Box<dim, Kernel> box(&P.x[dim * p], grid, L);
+    const Eigen::Map<const Vec<dim>> v(&P.v[dim * p]);
+    const Eigen::Map<const Mat<dim>> C(&P.C[nm * p]), F(&Fs[nm * p]);
+    const double m = P.mass[p], vol = P.volume0[p];
+    Mat<dim> tau = Mat<dim>::Zero();
+    if constexpr (with_force) tau = model.kirchhoff(F, C, P.model_state(p));
+
+    Mat<dim> A = Mat<dim>::Zero();
+    if constexpr (scheme == Transfer::apic) A = m * C * dx;
+    const Mat<dim> G = (-force.scale * vol * inv_dx) * tau;  // grad w is in grid units: divide by dx
+    double q[dim], Ad[dim][3] = {}, Gd[dim][3] = {};
+    for (int i = 0; i < dim; ++i) {
+      q[i] = m * v[i];
+      for (int j = 0; j < dim; ++j) Ad[i][j] = A(i, j), Gd[i][j] = G(i, j);
+    }
+    for (int c = 0; c < Box<dim, Kernel>::nz; ++c)
+      for (int b = 0; b < Box<dim, Kernel>::n; ++b) {
+        const double wbc = box.w[1][b] * box.w[2][c];
+        double* row = local + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
+        double qbc[dim];  // momentum terms constant along the row
+        for (int i = 0; i < dim; ++i) qbc[i] = q[i] + (affine ? Ad[i][1] * box.d[1][b] + Ad[i][2] * box.d[2][c] : 0.0);
+        for (int a = 0; a < Box<dim, Kernel>::n; ++a) {
+          double* node = row + a * L.stride[0];
+          const double wt = box.w[0][a] * wbc;
+          if constexpr (inertia_term) node[0] += wt * m;
+          const double grad[3] = {box.dw[0][a] * wbc, box.w[0][a] * box.dw[1][b] * box.w[2][c],
+                                  box.w[0][a] * box.w[1][b] * box.dw[2][c]};
+          for (int i = 0; i < dim; ++i) {
+            double mom = inertia_term ? wt * (qbc[i] + (affine ? Ad[i][0] * box.d[0][a] : 0.0)) : 0.0;
+            double f = 0;
+            if constexpr (with_force)
+              for (int j = 0; j < dim; ++j) f += Gd[i][j] * grad[j];
+            if (into_momentum) {
+              mom += f;
+            } else if constexpr (with_force) {
+              node[force.slot + i] += f;
+            }
+            if constexpr (inertia_term) node[1 + i] += mom;
+          }
+        }
+      }
+  }
+}
+
+template <int dim, class Kernel, Transfer scheme, class Model>
+void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, double dt, double flip_blend,
+             const Vec<dim>& lower, const Vec<dim>& upper, Particles<dim>& P, std::size_t begin, std::size_t end,
+             G2PReport& report) {
+  constexpr int nm = dim * dim;
+  const LocalLayout<dim> L(grid);
+  const double dx = grid.dx(), inv_dx = grid.inv_dx();
+  const double Dinv = Kernel::inertia_inv * inv_dx * inv_dx;
+  double max_speed2 = report.max_speed * report.max_speed;
+  const NodeBox& owned = grid.owned();
+  for (std::size_t p = begin; p < end; ++p) {
+    const Eigen::Map<const Vec<dim>> x(&P.x[dim * p]), v(&P.v[dim * p]);
+
+    // Gather from the stencil: v = sum w v_i, B = sum w v_i (a - fx)^T, grad v = sum v_i grad w^T
+    // (and for FLIP the old velocity). Plain arrays keep the accumulators in registers.
+    const Box<dim, Kernel> box(x.data(), grid, L);
+    Vec<dim> v_grid, v_old = Vec<dim>::Zero();
+    Mat<dim> B = Mat<dim>::Zero(), grad_v = Mat<dim>::Zero();
+    if constexpr (scheme == Transfer::mls) {
+      gather_mls<dim, Kernel>(box, L, local, v_grid, B);
+    } else {
+      // v = sum w v_i, B = sum w v_i (a - fx)^T, grad v = sum v_i grad w^T, FLIP: old velocity.
+      double vg[dim] = {}, vo[dim] = {}, Bs[dim][dim] = {}, Gs[dim][dim] = {};
+      for (int c = 0; c < box.nz; ++c)
+        for (int b = 0; b < box.n; ++b) {
+          const double wbc = box.w[1][b] * box.w[2][c];
+          const double* row = local + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
+          for (int a = 0; a < box.n; ++a) {
+            const double* node = row + a * L.stride[0];
+            const double wt = box.w[0][a] * wbc;
+            const double off[3] = {box.d[0][a], box.d[1][b], box.d[2][c]};
+            const double grad[3] = {box.dw[0][a] * wbc, box.w[0][a] * box.dw[1][b] * box.w[2][c],
+                                    box.w[0][a] * box.w[1][b] * box.dw[2][c]};
+            for (int i = 0; i < dim; ++i) {
+              const double wv = wt * node[1 + i];
+              vg[i] += wv;
+              if constexpr (scheme == Transfer::flip) vo[i] += wt * node[1 + dim + i];
+              for (int j = 0; j < dim; ++j) {
+                if constexpr (scheme == Transfer::apic) Bs[i][j] += wv * off[j];
+                Gs[i][j] += node[1 + i] * grad[j];
+              }
+            }
+          }
+        }
+      for (int i = 0; i < dim; ++i) {
+        v_grid[i] = vg[i];
+        v_old[i] = vo[i];
+        for (int j = 0; j < dim; ++j) B(i, j) = Bs[i][j], grad_v(i, j) = Gs[i][j];
+      }
+    }
+    // Work on local copies and store each field once: the particle arrays may alias as far as
+    // the compiler knows, which would otherwise force a reload after every store.
+    // (Element loops: GCC called Eigen's scalar * 3x3 assignment out of line.)
+    Mat<dim> C_new;
+    if constexpr (scheme == Transfer::mls || scheme == Transfer::apic)
+      for (int k = 0; k < nm; ++k) C_new.data()[k] = (Dinv * dx) * B.data()[k];
+    if constexpr (scheme == Transfer::mls) {
+      grad_v = C_new;  // MLS uses the affine matrix as the velocity gradient (Hu et al. 2018)
+    } else {
+      grad_v *= inv_dx;
+      if constexpr (scheme != Transfer::apic) C_new = grad_v;  // kept for viscosity, not transferred
+    }
+    Vec<dim> v_new = v_grid;
+    if constexpr (scheme == Transfer::flip) v_new = flip_blend * (Vec<dim>(v) + v_grid - v_old) + (1 - flip_blend) * v_grid;
+    // F <- (I + dt grad v) F, written out: Eigen's generic 3x3 product on Maps costs twice as much.
+    Mat<dim> F_new;
+    const double* Fo = &P.F[nm * p];
+    for (int j = 0; j < dim; ++j)
+      for (int i = 0; i < dim; ++i) {
+        double sum = 0;
+        for (int k = 0; k < dim; ++k) sum += grad_v(i, k) * Fo[k + j * dim];
+        F_new(i, j) = Fo[i + j * dim] + dt * sum;
+      }
+    project(model, F_new, P.model_state(p));
+    const Vec<dim> x_new = (Vec<dim>(x) + dt * v_grid).cwiseMax(lower).cwiseMin(upper);
+
+    const double speed2 = v_new.squaredNorm();
+    // One branch for every health check (rarely taken): finiteness of v and F, the CFL
+    // condition on the displacement, and no inversion for models that cannot take it.
+    const bool finite = std::isfinite(speed2 + F_new.sum());
+    const bool cfl = v_grid.squaredNorm() * dt * dt <= dx * dx;
+    const bool inverted = !Model::allows_inversion && !(F_new.determinant() > 0);
+    if (!(finite && cfl && !inverted) && report.bad_particle == G2PReport::none) {
+      report.bad_particle = p;
+      report.problem = !finite ? "velocity or deformation gradient is not finite"
+                       : !cfl  ? "moved more than one cell in a step (CFL condition violated)"
+                               : "deformation gradient inverted (J <= 0)";
+    }
+    max_speed2 = std::max(max_speed2, speed2);
+    if (!owned.contains(grid.template owner_node<Kernel>(x_new.data()))) report.left_owned.push_back(p);
+    // Walls are impenetrable (x_new is clamped into the domain): a particle never leaves it.
+    for (int i = 0; i < dim; ++i) {
+      P.x[dim * p + i] = x_new[i];
+      P.v[dim * p + i] = v_new[i];
+    }
+    for (int k = 0; k < nm; ++k) {
+      P.C[nm * p + k] = C_new.data()[k];
+      P.F[nm * p + k] = F_new.data()[k];
+    }
+  }
+  report.max_speed = std::sqrt(max_speed2);
+}
+
+template <int dim, class Kernel, Transfer scheme, P2GTerms terms>
+void p2g_scheme(const Particles<dim>& P, const std::vector<Material<dim>>& materials, const P2GForce& force,
+                const Grid<dim>& grid, double* local) {
+  for_each_material_run(P, materials, [&](std::size_t b, std::size_t e, const auto& model) {
+    if constexpr (scheme == Transfer::mls)
+      p2g_mls<dim, Kernel, terms>(P, b, e, model, force, grid, local);
+    else
+      p2g_run<dim, Kernel, scheme, terms>(P, b, e, model, force, grid, local);
+  });
+}
+
+template <int dim, P2GTerms terms>
+void p2g_terms(const Particles<dim>& P, const std::vector<Material<dim>>& materials, Transfer scheme,
+               const P2GForce& force, const Grid<dim>& grid, double* local) {
+  switch (scheme) {
+    case Transfer::mls: return p2g_scheme<dim, SolverKernel, Transfer::mls, terms>(P, materials, force, grid, local);
+    case Transfer::apic: return p2g_scheme<dim, SolverKernel, Transfer::apic, terms>(P, materials, force, grid, local);
+    case Transfer::pic: return p2g_scheme<dim, SolverKernel, Transfer::pic, terms>(P, materials, force, grid, local);
+    case Transfer::flip: return p2g_scheme<dim, SolverKernel, Transfer::flip, terms>(P, materials, force, grid, local);
+  }
+}
+
+template <int dim, class Kernel, Transfer scheme>
+G2PReport g2p_scheme(const double* local, const Grid<dim>& grid, const std::vector<Material<dim>>& materials,
+                     double dt, double blend, const Vec<dim>& lower, const Vec<dim>& upper, Particles<dim>& P) {
+  G2PReport report;
+  for_each_material_run(P, materials, [&](std::size_t b, std::size_t e, const auto& model) {
+    g2p_run<dim, Kernel, scheme>(local, grid, model, dt, blend, lower, upper, P, b, e, report);
+  });
+  return report;
+}
+
+}  // namespace
+}  // namespace firn
