@@ -1,8 +1,9 @@
 # Optional benchmarks, built against the Firn tree one directory up.
 #
-# Standalone (what bench/migration_bench.md uses; nothing here touches the default Firn build):
-#   cmake -S /work/main/bench -B /work/build-mig -DCMAKE_BUILD_TYPE=Release
-#   cmake --build /work/build-mig -j2
+# Standalone, from the repository root (what bench/migration_bench.md uses; nothing here touches
+# the default Firn build):
+#   cmake -S bench -B build-bench -DCMAKE_BUILD_TYPE=Release
+#   cmake --build build-bench -j2
 # Inside the Firn build (if the top level ever does add_subdirectory(bench)) the targets exist
 # but stay out of `all`.
 cmake_minimum_required(VERSION 3.25)

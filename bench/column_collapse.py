@@ -24,6 +24,7 @@ import argparse
 import math
 import os
 import sys
+import tempfile
 import time
 import types
 
@@ -43,7 +44,7 @@ def main(argv=None):
     ap.add_argument("--aspect-ratios", default="0.5,1,3,6")
     ap.add_argument("--refine", type=int, default=2, help="cells are 5 mm / REFINE")
     ap.add_argument("--ranks", type=int, default=2)
-    ap.add_argument("--out", default="/tmp/firn-column-collapse")
+    ap.add_argument("--out", default=os.path.join(tempfile.gettempdir(), "firn-column-collapse"))
     ap.add_argument("--set", action="append", default=[], help="extra firn --set for every case")
     ap.add_argument("--min-thickness", type=float, default=0.0025, help="deposit threshold [m]")
     ap.add_argument("--mpirun", default="mpirun --allow-run-as-root --oversubscribe --bind-to none")

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Resolved dam break against Martin & Moyce (1952): the CI test's comparison at finer cells.
 
-    bench/dam_break.py [--firn build/firn] [--ranks 2] [--cells 16 40] [--work /tmp/firn-bench-dam]
+    bench/dam_break.py [--firn build/firn] [--ranks 2] [--cells 16 40] [--work DIR]
 
 For each number of cells across the column a (dx = a / cells) it runs tests/dam_break.py (the
 CTest validation_dam_break_np2 runs 16 cells) on inputs/dam_break.toml and prints its figures:
@@ -17,6 +17,7 @@ import os
 import re
 import subprocess
 import sys
+import tempfile
 
 HERE = os.path.dirname(os.path.realpath(__file__))
 ROOT = os.path.join(HERE, "..")
@@ -27,7 +28,7 @@ def main():
     ap.add_argument("--firn", default=os.path.join(ROOT, "build", "firn"))
     ap.add_argument("--ranks", type=int, default=2)
     ap.add_argument("--cells", type=int, nargs="+", default=[16, 40], help="cells across a = 0.1 m")
-    ap.add_argument("--work", default="/tmp/firn-bench-dam")
+    ap.add_argument("--work", default=os.path.join(tempfile.gettempdir(), "firn-bench-dam"))
     args = ap.parse_args()
     if not os.path.exists(args.firn):
         print("firn not found:", args.firn)

@@ -6,7 +6,7 @@
 # Usage: sh bench/profile.sh [BUILD_DIR] [--no-callgrind]
 # Environment: GRID (64), STEPS (30), CG_GRID (32), CG_STEPS (10), MPIRUN,
 #   CG_BUILD (build used for callgrind, default BUILD_DIR-noavx512, configured if missing),
-#   REF_SRC (/work/shared/bench/refmpm.cpp).
+#   REF_SRC (bench/refmpm.cpp), PYTHON (python3).
 set -eu
 
 HERE=$(cd "$(dirname "$0")" && pwd)
@@ -21,9 +21,8 @@ STEPS=${STEPS:-30}
 CG_GRID=${CG_GRID:-32}
 CG_STEPS=${CG_STEPS:-10}
 MPIRUN=${MPIRUN:-"mpirun --allow-run-as-root --oversubscribe --bind-to none"}
-REF_SRC=${REF_SRC:-/work/shared/bench/refmpm.cpp}
-PY=/usr/bin/python3
-[ -x "$PY" ] || PY=python3
+REF_SRC=${REF_SRC:-$HERE/refmpm.cpp}
+PY=${PYTHON:-python3}  # standard library only
 [ -x "$FIRN" ] || { echo "profile.sh: no firn at $FIRN" >&2; exit 2; }
 
 # --set overrides for N cells per axis and S steps: dt = 0.3 dx / c (same rule as refmpm).
@@ -38,7 +37,7 @@ print("--set domain.cell_size=%r --set time.dt=%r --set time.end=%r --set output
 ' "$1" "$2"
 }
 
-TMP=$(mktemp -d /tmp/firn-profile-XXXXXX)
+TMP=$(mktemp -d "${TMPDIR:-/tmp}/firn-profile-XXXXXX")
 echo "== PETSc -log_view: $GRID^3 cells, $STEPS steps, 1 rank ($FIRN)"
 # shellcheck disable=SC2046
 $MPIRUN -n 1 "$FIRN" "$SCENE" $(overrides "$GRID" "$STEPS") --output "$TMP/out" -log_view >"$TMP/log_view.txt" 2>&1 || {
@@ -94,7 +93,7 @@ if [ "$CALLGRIND" = 1 ]; then
 
   # The yardstick under the same tool and flags: instructions per particle-step side by side.
   if [ -f "$REF_SRC" ]; then
-    g++ -O3 -march=native -mno-avx512f -o "$TMP/refmpm-noavx512" "$REF_SRC"
+    g++ -O3 -march=native -mno-avx512f -std=c++17 -o "$TMP/refmpm-noavx512" "$REF_SRC"
     valgrind --tool=callgrind --callgrind-out-file="$TMP/callgrind.refmpm" \
       "$TMP/refmpm-noavx512" neohookean "$CG_GRID" "$CG_STEPS" >"$TMP/callgrind_ref.log" 2>&1 || true
     STEP_IR=$(callgrind_annotate --inclusive=yes "$TMP/callgrind.firn" 2>/dev/null |

@@ -2,7 +2,7 @@
 """Firn benchmark: throughput and memory of Firn against a plain serial MLS-MPM loop.
 
 Runs, interleaved so that machine noise hits every configuration alike, N times each:
-  refmpm   the serial reference kernel (/work/shared/bench/refmpm.cpp, built with -O3 -march=native)
+  refmpm   the plain serial reference loop (bench/refmpm.cpp, built with -O3 -march=native)
   firn-1   Firn on 1 MPI rank
   firn-2   Firn on 2 MPI ranks
   baseline Firn on 1 rank on a tiny grid (8^3 cells, 512 particles): the library footprint
@@ -14,8 +14,8 @@ and prints medians of particle-steps per second, the ratios against the targets,
 memory per particle. It is a measurement, not a test: it exits 0 when targets are missed (and
 says MISSED), and non-zero only when a program fails to build or run.
 
-Usage: /usr/bin/python3 bench/run_bench.py --build build [--repeats 3] [--grid 64] [--steps 30]
-                                           [--model neohookean|snow]
+Usage: python3 bench/run_bench.py --build build [--repeats 3] [--grid 64] [--steps 30]
+                                   [--model neohookean|snow] [--refmpm-src FILE]
 Standard library only.
 """
 import argparse
@@ -37,7 +37,8 @@ except ImportError:  # pragma: no cover
     tomllib = None
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-DEFAULT_REFMPM_SRC = "/work/shared/bench/refmpm.cpp"
+# The yardstick lives next to this script, so the benchmark needs nothing outside the repository.
+DEFAULT_REFMPM_SRC = os.path.join(HERE, "refmpm.cpp")
 
 # --model NAME -> (refmpm model argument, Firn scene file in bench/). refmpm has no snow model:
 # with --model snow, Firn runs the cube in snow (bench/snow_cube.toml: the same rho, E, nu, so
@@ -191,19 +192,29 @@ def run(cmd, timeout, env=None):
 
 def build_refmpm(src, build_dir, cxx):
     exe = os.path.join(build_dir, "refmpm")
-    if os.path.exists(exe) and os.path.getmtime(exe) >= os.path.getmtime(src):
+    cmd = [cxx, "-O3", "-march=native", "-std=c++17", "-o", exe, os.path.abspath(src)]
+    # The build command (source path included) is kept next to the executable: a newer source or
+    # another --refmpm-src / --cxx rebuilds it, so the figures are never those of a stale binary.
+    stamp = exe + ".cmd"
+    try:
+        with open(stamp) as f:
+            same_cmd = f.read() == shlex.join(cmd)
+    except OSError:
+        same_cmd = False
+    if same_cmd and os.path.exists(exe) and os.path.getmtime(exe) >= os.path.getmtime(src):
         return exe
     os.makedirs(build_dir, exist_ok=True)
-    cmd = [cxx, "-O3", "-march=native", "-std=c++17", "-o", exe, src]
     log("building refmpm: " + shlex.join(cmd))
     p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     if p.returncode != 0:
         raise RunFailed("refmpm build failed: %s\n%s" % (shlex.join(cmd), p.stdout))
+    with open(stamp, "w") as f:
+        f.write(shlex.join(cmd))
     return exe
 
 
 def run_refmpm(exe, model, grid, steps, timeout):
-    tmp = tempfile.mkdtemp(prefix="firn-bench-ref-", dir="/tmp")
+    tmp = tempfile.mkdtemp(prefix="firn-bench-ref-")
     try:
         rss_file = os.path.join(tmp, "rss")
         out, wall = run(rss_prefix(rss_file) + [exe, model, str(grid), str(steps)], timeout)
@@ -234,7 +245,7 @@ def firn_command(args, firn, scene, np_, overrides, rss_dir, out_dir, extra=()):
 
 
 def run_firn(args, firn, scene, np_, overrides, timeout):
-    tmp = tempfile.mkdtemp(prefix="firn-bench-", dir="/tmp")
+    tmp = tempfile.mkdtemp(prefix="firn-bench-")
     try:
         out_dir = os.path.join(tmp, "out")
         cmd = firn_command(args, firn, scene, np_, overrides, tmp, out_dir)
@@ -287,12 +298,13 @@ def main():
     ap.add_argument("--steps", type=int, default=30, help="time steps (default 30)")
     ap.add_argument("--model", default="neohookean", choices=sorted(MODELS), help="material model")
     ap.add_argument("--scene", help="Firn scene (default bench/<model>_cube.toml)")
-    ap.add_argument("--refmpm-src", default=DEFAULT_REFMPM_SRC, help="reference kernel source")
+    ap.add_argument("--refmpm-src", default=DEFAULT_REFMPM_SRC,
+                    help="reference loop source (default bench/refmpm.cpp)")
     ap.add_argument("--cxx", default="g++", help="compiler for refmpm (default g++)")
     ap.add_argument("--mpirun", default="mpirun --allow-run-as-root --oversubscribe --bind-to none",
                     help="MPI launcher and its flags")
     ap.add_argument("--timeout", type=float, default=3600, help="seconds per run (default 3600)")
-    ap.add_argument("--keep", action="store_true", help="keep each run's /tmp output directory")
+    ap.add_argument("--keep", action="store_true", help="keep each run's temporary output directory")
     ap.add_argument("--wait-idle", type=float, default=0, metavar="SECONDS",
                     help="before each run wait up to SECONDS for the CPUs to be < 20%% busy (default 0: don't)")
     args = ap.parse_args()
@@ -315,6 +327,9 @@ def main():
     if mach["nproc"] < 2:
         log("note: fewer than 2 cores: firn-2 shares one core, its ratio means little")
 
+    if not os.path.isfile(args.refmpm_src):
+        log("bench: error: no reference loop source at %s" % args.refmpm_src)
+        return 2
     try:
         refmpm = build_refmpm(args.refmpm_src, build, args.cxx)
     except RunFailed as e:

@@ -18,6 +18,7 @@ import os
 import re
 import subprocess
 import sys
+import tempfile
 
 HERE = os.path.dirname(os.path.realpath(__file__))
 ROOT = os.path.join(HERE, "..")
@@ -31,7 +32,7 @@ def main():
     ap.add_argument("--phi", type=float, nargs="+", default=[20, 25, 30, 35, 40, 45])
     ap.add_argument("--end", type=float, default=None)
     ap.add_argument("--damping", type=float, default=None)
-    ap.add_argument("--work", default="/tmp/firn-bench-heap")
+    ap.add_argument("--work", default=os.path.join(tempfile.gettempdir(), "firn-bench-heap"))
     args = ap.parse_args()
     if not os.path.exists(args.firn):
         print("firn not found:", args.firn)

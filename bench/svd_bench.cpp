@@ -1,8 +1,8 @@
 // Micro-benchmark of the small SVD / polar helpers of include/firn/math.hpp and of the snow and
 // sand models' per-particle calls, against Eigen's JacobiSVD (what Firn used before).
 //
-//   cmake -S bench -B /work/build-bench -DCMAKE_BUILD_TYPE=Release && cmake --build /work/build-bench -j2 --target svd_bench
-//   /work/build-bench/svd_bench --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
+//   cmake -S bench -B build-bench -DCMAKE_BUILD_TYPE=Release && cmake --build build-bench -j2 --target svd_bench
+//   build-bench/svd_bench --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
 //
 // Each benchmark runs over the same 4096 matrices per iteration (the time is reported per
 // matrix), so the calls cannot be folded and the branch predictor sees a realistic mix. The
