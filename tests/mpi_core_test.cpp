@@ -358,3 +358,28 @@ TEST(Balance, RebalancingFollowsTheParticles) {
 }
 
 TEST(Decomposition, SameAsOneRankWithRebalancing2D) { expect_same_as_one_rank<2>(thrown_block, 200, 1e-3); }
+
+// The run state (run_state.hpp) is all the next step's size depends on: a simulation built
+// without particles (as a restart builds it) and given another run's state chooses the same dt
+// and reports the same time, step and frame schedule; its own state after seeding is fresh.
+TEST(RunState, LivesInOneStructThatARestartRestores) {
+  // dt_max out of the way: the CFL step depends on the fastest particle, the controller's state.
+  const Scene scene = test::scene_from(thrown_block, {"time.dt_max=1.0", "output.interval=0.05"});
+  Simulation<2> run(PETSC_COMM_WORLD, scene);
+  EXPECT_EQ(run.state().step, 0);
+  EXPECT_EQ(run.state().next_output, 0.05);
+  EXPECT_EQ(run.state().max_speed, 2.0);  // the body's velocity
+  for (int s = 0; s < 30; ++s) run.step(run.stable_dt());
+  EXPECT_EQ(run.state().step, 30);
+  EXPECT_GT(run.state().time, 0.0);
+  EXPECT_GT(run.state().dt, 0.0);
+
+  Simulation<2> restarted(PETSC_COMM_WORLD, scene, Simulation<2>::Seeding::none);
+  EXPECT_EQ(test::allsum(double(restarted.particles().size())), 0.0);
+  EXPECT_NE(restarted.stable_dt(), run.stable_dt());  // a different controller state...
+  restarted.restore(read_run_state(write_run_state(run.state()), "state"));
+  EXPECT_EQ(restarted.stable_dt(), run.stable_dt());  // ...and the same once restored
+  EXPECT_EQ(restarted.time(), run.time());
+  EXPECT_EQ(restarted.steps(), 30);
+  EXPECT_EQ(restarted.state().next_output, run.state().next_output);
+}

@@ -1,14 +1,14 @@
 // Timing: Firn's phases as PETSc log events, so -log_view shows where the time goes. Every
 // event is registered under the PETSc class "Firn". The events:
-//   FirnSort        particle sort by (material, owner node)       simulation.cpp
-//   FirnP2G         particle-to-grid transfer                      simulation.cpp
-//   FirnScatterAdd  sum of the ghost nodes' P2G into their owners  simulation.cpp
-//   FirnGridUpdate  explicit grid momentum update                  simulation.cpp
-//   FirnBoundaries  boundary conditions and colliders              simulation.cpp
+//   FirnSort        particle sort by (material, owner node)       layout.cpp
+//   FirnP2G         particle-to-grid transfer                      integrator.cpp
+//   FirnScatterAdd  sum of the ghost nodes' P2G into their owners  integrator.cpp
+//   FirnGridUpdate  explicit grid momentum update                  integrator.cpp
+//   FirnBoundaries  boundary conditions and colliders              integrator.cpp
 //   FirnGather      halo fill of the updated grid                  simulation.cpp
 //   FirnG2P         grid-to-particle transfer, particle update     simulation.cpp
 //   FirnMigrate     particles moved to their new owner ranks       simulation.cpp
-//   FirnOutput      one frame: particles, and the grid if enabled  simulation.cpp
+//   FirnOutput      one frame: particles, and the grid if enabled  frames.cpp
 //   FirnRebalance   recut of the domain split (rebalance_interval) simulation.cpp
 //   FirnGridOutput  grid output: frame 0's projection, each grid   grid_output.cpp
 //                   file (inside FirnOutput)
