@@ -11,6 +11,26 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
 option(FIRN_NATIVE "Optimise for the build machine's CPU (-march=native)" ON)
 option(FIRN_BUILD_TESTS "Build the test suite" ON)
+set(FIRN_SANITIZE "" CACHE STRING
+    "Sanitizers for every target, a comma list for -fsanitize= (e.g. address,undefined); empty: none")
+option(FIRN_FUZZ "Build the libFuzzer target firn_fuzz_scene (clang only)" OFF)
+
+# Sanitizers apply to every target defined below (libraries, firn, tests, fuzzer), compile and
+# link alike, so no object goes uninstrumented. The frame pointer gives usable stack traces;
+# -fno-sanitize-recover=all makes an UndefinedBehaviorSanitizer finding abort the program (and so
+# fail its test) instead of printing a line and carrying on.
+if(FIRN_SANITIZE)
+  add_compile_options(-fsanitize=${FIRN_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  add_link_options(-fsanitize=${FIRN_SANITIZE})
+endif()
+if(FIRN_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "FIRN_FUZZ needs clang's libFuzzer: configure with CC=clang CXX=clang++")
+  endif()
+  # Coverage instrumentation for everything (firn_scene above all), so libFuzzer sees which
+  # branches of the parser an input reaches; libFuzzer's main is linked into the fuzzer only.
+  add_compile_options(-fsanitize=fuzzer-no-link)
+endif()
 
 # --- dependencies: Debian packages or cluster modules (see README) -------------------
 find_package(MPI REQUIRED COMPONENTS C CXX)
@@ -63,6 +83,11 @@ target_link_libraries(firn PRIVATE firn_core)
 if(FIRN_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+
+# libFuzzer target for the scene parser and --set overrides (see tests/fuzz/CMakeLists.txt)
+if(FIRN_FUZZ)
+  add_subdirectory(tests/fuzz)
 endif()
 
 # Optional benchmark of particle migration, Firn's Migrator against PETSc's DMSwarm

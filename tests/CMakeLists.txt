@@ -6,11 +6,15 @@ include(GoogleTest)
 set(FIRN_MPIEXEC ${MPIEXEC_EXECUTABLE} --allow-run-as-root --oversubscribe --bind-to none)
 set(FIRN_PYTHON /usr/bin/python3 CACHE FILEPATH "Python with h5py and numpy for output checks")
 
+# CTest labels select tests by kind (ctest -L, e.g. the sanitizer run of .ci/run):
+#   unit  serial GoogleTest units        npN  a test that runs N MPI ranks
+#   cli   the firn command on one rank without mpirun
+
 # firn_unit_test(NAME SOURCES...): serial GoogleTest executable, one CTest per TEST().
 function(firn_unit_test name)
   add_executable(${name} ${ARGN})
   target_link_libraries(${name} PRIVATE firn_core GTest::gtest GTest::gtest_main)
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)
 endfunction()
 
 # firn_mpi_test(NAME SOURCES... RANKS n1 n2 ...): a GoogleTest executable with an MPI/PETSc
@@ -21,7 +25,7 @@ function(firn_mpi_test name)
   target_link_libraries(${name} PRIVATE firn_core GTest::gtest)
   foreach(np IN LISTS ARG_RANKS)
     add_test(NAME ${name}_np${np} COMMAND ${FIRN_MPIEXEC} -n ${np} $<TARGET_FILE:${name}>)
-    set_tests_properties(${name}_np${np} PROPERTIES PROCESSORS ${np} TIMEOUT 600
+    set_tests_properties(${name}_np${np} PROPERTIES PROCESSORS ${np} TIMEOUT 600 LABELS np${np}
                          ENVIRONMENT "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1")
   endforeach()
 endfunction()

@@ -11,7 +11,7 @@ function(firn_grid_run name scene np)
            COMMAND ${FIRN_PYTHON} ${FIRN_GRID_CHECKS} run $<TARGET_FILE:firn> ${scene}
                    ${FIRN_GRID_DIR}/${name}_np${np} --ranks ${np} ${ARGN})
   set_tests_properties(grid_${name}_np${np} PROPERTIES
-    PROCESSORS ${np} TIMEOUT 600 FIXTURES_SETUP grid_${name}_np${np})
+    PROCESSORS ${np} TIMEOUT 600 FIXTURES_SETUP grid_${name}_np${np} LABELS np${np})
 endfunction()
 
 # firn_grid_compare(NAME NP): the np-rank grid files equal the 1-rank ones (1e-12 relative).

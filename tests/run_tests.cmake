@@ -7,7 +7,7 @@ foreach(check_np output:1 output:2 output:3 blowup:2 options:2 bad_np:2 signal:2
   add_test(NAME run_${check}_np${np}
            COMMAND ${FIRN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/run_checks.py ${check} $<TARGET_FILE:firn>
                    ${FIRN_SMALL_SCENE} ${CMAKE_CURRENT_BINARY_DIR}/run_${check}_np${np} --ranks ${np})
-  set_tests_properties(run_${check}_np${np} PROPERTIES PROCESSORS ${np} TIMEOUT 600)
+  set_tests_properties(run_${check}_np${np} PROPERTIES PROCESSORS ${np} TIMEOUT 600 LABELS np${np})
 endforeach()
 
 # The plastic models end to end: snow and sand frames carry Jp, plastic_strain and (sand with
@@ -16,4 +16,4 @@ add_test(NAME run_output_plastic_np2
          COMMAND ${FIRN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/run_checks.py output $<TARGET_FILE:firn>
                  ${CMAKE_CURRENT_SOURCE_DIR}/scenes/plastic_2d.toml ${CMAKE_CURRENT_BINARY_DIR}/run_output_plastic_np2
                  --ranks 2 --expect-field Jp --expect-field plastic_strain --expect-field log_volume_gain)
-set_tests_properties(run_output_plastic_np2 PROPERTIES PROCESSORS 2 TIMEOUT 600)
+set_tests_properties(run_output_plastic_np2 PROPERTIES PROCESSORS 2 TIMEOUT 600 LABELS np2)

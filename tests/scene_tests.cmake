@@ -4,9 +4,10 @@ target_link_libraries(scene_test PRIVATE firn_scene GTest::gtest GTest::gtest_ma
 # The bad-input scene files, so the test can check each one is rejected.
 target_compile_definitions(scene_test PRIVATE
   FIRN_BAD_INPUTS_DIR="${CMAKE_CURRENT_SOURCE_DIR}/bad_inputs")
-gtest_discover_tests(scene_test)
+gtest_discover_tests(scene_test PROPERTIES LABELS unit)
 
 # Every bad input through the real command line: non-zero exit, a message naming the problem,
 # nothing written.
 add_test(NAME bad_input_cli COMMAND ${FIRN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/bad_input_cli.py
                                     $<TARGET_FILE:firn> ${CMAKE_CURRENT_SOURCE_DIR}/bad_inputs)
+set_tests_properties(bad_input_cli PROPERTIES LABELS cli)

@@ -8,7 +8,7 @@ add_test(NAME validation_dam_break_np2
          COMMAND ${FIRN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/dam_break.py $<TARGET_FILE:firn>
                  ${FIRN_INPUTS}/dam_break.toml ${CMAKE_CURRENT_BINARY_DIR}/validation_dam_break_np2 --ranks 2
                  --mpiexec ${MPIEXEC_EXECUTABLE})
-set_tests_properties(validation_dam_break_np2 PROPERTIES PROCESSORS 2 TIMEOUT 600)
+set_tests_properties(validation_dam_break_np2 PROPERTIES PROCESSORS 2 TIMEOUT 600 LABELS np2)
 
 # Sand heap: the flank's slope angle for friction angles 20 and 35 deg against the 2-D
 # Drucker-Prager cone's Mohr-Coulomb angle; it must grow with phi. dx = 5 mm, half heap.
@@ -16,4 +16,4 @@ add_test(NAME validation_sand_heap_np2
          COMMAND ${FIRN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/sand_heap.py $<TARGET_FILE:firn>
                  ${FIRN_INPUTS}/sand_heap_floor.toml ${CMAKE_CURRENT_BINARY_DIR}/validation_sand_heap_np2 --ranks 2
                  --mpiexec ${MPIEXEC_EXECUTABLE} --phi 20 35)
-set_tests_properties(validation_sand_heap_np2 PROPERTIES PROCESSORS 2 TIMEOUT 600)
+set_tests_properties(validation_sand_heap_np2 PROPERTIES PROCESSORS 2 TIMEOUT 600 LABELS np2)

@@ -9,6 +9,6 @@ foreach(a 0.5 6)
            COMMAND ${FIRN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/column_collapse.py $<TARGET_FILE:firn>
                    ${CMAKE_CURRENT_BINARY_DIR}/validation_column_collapse_a${a} --ranks 2 --case ${a}
                    --mpirun "${FIRN_MPIEXEC_STRING}")
-  set_tests_properties(validation_column_collapse_a${a}_np2 PROPERTIES PROCESSORS 2 TIMEOUT 600
+  set_tests_properties(validation_column_collapse_a${a}_np2 PROPERTIES PROCESSORS 2 TIMEOUT 600 LABELS np2
                        ENVIRONMENT "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1")
 endforeach()
