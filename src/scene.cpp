@@ -205,6 +205,59 @@ std::size_t count_particles(const DomainSpec& dom, const BodySpec& b) {
   return n;
 }
 
+/// Whether the body holds at least one lattice point: count_particles(dom, b) > 0, found without
+/// visiting every point. The parser asks this of every body on every rank, and a scene may
+/// validly hold 1e9 particles or more (counting those took minutes per rank).
+bool has_particles(const DomainSpec& dom, const BodySpec& b) {
+  const int dim = dom.dim;
+  const int k = lattice_per_axis(b.particles_per_cell, dim);
+  std::array<std::int64_t, 3> first, last;
+  body_cell_range(dom, b, first, last);
+
+  if (b.shape == Shape::box) {
+    // Separable: a point inside exists iff one exists on every axis. A scan of an axis stops at
+    // the first point inside, at most about two cells from the start of the range.
+    for (int d = 0; d < dim; ++d) {
+      bool found = false;
+      for (std::int64_t c = first[d]; c <= last[d] && !found; ++c)
+        for (int s = 0; s < k && !found; ++s) {
+          const double x = lattice_coordinate(dom.lower[d], dom.cell_size, c, s, k);
+          found = b.lower[d] <= x && x <= b.upper[d];
+        }
+      if (!found) return false;
+    }
+    return true;
+  }
+  // Spheres and cylinders are convex and symmetric about their centre on every axis: if any
+  // lattice point lies inside, so does the one nearest the centre on every axis. Try that one and
+  // its neighbours (against rounding); c * k + s numbers the lattice points along an axis.
+  std::array<std::int64_t, 3> near{0, 0, 0};
+  for (int d = 0; d < dim; ++d) {
+    const double lo = static_cast<double>(first[d] * k), hi = static_cast<double>(last[d] * k + k - 1);
+    // Clamped in floating point, so an absurd coordinate cannot overflow the integer cast.
+    near[d] = static_cast<std::int64_t>(
+        std::clamp(std::floor((b.center[d] - dom.lower[d]) / dom.cell_size * k), lo, hi));
+  }
+  const int kz = dim == 3 ? 1 : 0;
+  double x[3] = {0, 0, 0};
+  for (int o2 = -kz; o2 <= kz; ++o2)
+    for (int o1 = -1; o1 <= 1; ++o1)
+      for (int o0 = -1; o0 <= 1; ++o0) {
+        const int off[3] = {o0, o1, o2};
+        bool in_range = true;
+        for (int d = 0; d < dim; ++d) {
+          const std::int64_t g = near[d] + off[d];
+          in_range = in_range && g >= first[d] * k && g <= last[d] * k + k - 1;
+          if (in_range) x[d] = lattice_coordinate(dom.lower[d], dom.cell_size, g / k, int(g % k), k);
+        }
+        if (in_range && body_contains(b, dim, x)) return true;
+      }
+  // None of them: the body holds no point (or rounding fooled the guess), which takes a sphere
+  // smaller than the lattice spacing or a cylinder thinner or shorter than it; count exactly
+  // (cheap for such small bodies).
+  return count_particles(dom, b) > 0;
+}
+
 }  // namespace
 
 std::size_t count_body_particles(const Scene& s, int body) {
@@ -770,7 +823,7 @@ BodySpec read_body(const Checker& c, const toml::table& t, int index, const Scen
   b.material = material_index(c, t, p, s.materials);
   read_lattice(c, t, p, dim, b);
   check_inside_domain(c, t, p, index, b, s.domain);
-  if (count_particles(s.domain, b) == 0) {
+  if (!has_particles(s.domain, b)) {
     const int k = lattice_per_axis(b.particles_per_cell, dim);
     c.fail(c.blame({&t, t.get("radius"), t.get("upper"), t.get("height"), c.at("domain.cell_size"),
                     t.get("particles_per_cell")}),
