@@ -88,7 +88,7 @@ BodySpec read_body(const TomlReader& c, const toml::table& t, int index, const S
   b.material = material_index(c, t, p, s.materials);
   read_lattice(c, t, p, dim, b);
   check_inside_domain(c, t, p, index, b, s.domain);
-  if (count_body_particles(s.domain, b) == 0) {
+  if (!body_has_particles(s.domain, b)) {
     const int k = lattice_per_axis(b.particles_per_cell, dim);
     c.fail(c.blame({&t, t.get("radius"), t.get("upper"), t.get("height"), c.at("domain.cell_size"),
                     t.get("particles_per_cell")}),

@@ -7,5 +7,5 @@ foreach(a 0.5 6)
   add_test(NAME validation_column_collapse_a${a}_np2
            COMMAND ${FIRN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/column_collapse.py $<TARGET_FILE:firn>
                    ${CMAKE_CURRENT_BINARY_DIR}/validation_column_collapse_a${a} --ranks 2 --case ${a})
-  set_tests_properties(validation_column_collapse_a${a}_np2 PROPERTIES PROCESSORS 2 TIMEOUT 600)
+  set_tests_properties(validation_column_collapse_a${a}_np2 PROPERTIES PROCESSORS 2 TIMEOUT 600 LABELS np2)
 endforeach()

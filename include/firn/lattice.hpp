@@ -58,4 +58,8 @@ std::size_t count_body_particles(const Scene& s, int body);
 /// The same for a body not (yet) in a scene: the scene reader rejects a body that has none.
 std::size_t count_body_particles(const DomainSpec& domain, const BodySpec& b);
 
+/// count_body_particles(domain, b) > 0, decided without visiting every lattice point (a valid
+/// scene may hold 1e9 particles: the parser asks this of every body on every rank).
+bool body_has_particles(const DomainSpec& domain, const BodySpec& b);
+
 }  // namespace firn
