@@ -46,7 +46,10 @@ namespace {
 // Move element `from` to slot `to` of a field with `width` values per particle.
 template <class T>
 inline void move_slot(std::vector<T>& f, int width, std::size_t from, std::size_t to) {
-  std::memmove(f.data() + width * to, f.data() + width * from, sizeof(T) * width);  // data(): width may be 0
+  // A field may be empty (no model state in the scene: width 0, data() null), and memmove must
+  // never see a null pointer, even for no bytes.
+  if (width == 0) return;
+  std::memmove(f.data() + width * to, f.data() + width * from, sizeof(T) * width);
 }
 }  // namespace
 
