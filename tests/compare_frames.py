@@ -10,8 +10,8 @@ overrides, and everything the runs write is compared:
   - in each pair of files: the same groups and datasets, with the same dtypes and shapes; the
     same attributes (root: time, step, dim, particles; grid files: origin, spacing) with the
     same dtypes and values;
-  - dataset values: floating point within a relative tolerance RTOL (default
-    1e-12) with an absolute floor for values that are ~0: an element passes when
+  - dataset values: floating point within a relative tolerance RTOL (default 1e-12) with an
+    absolute floor for values that are ~0: an element passes when
         |c - r| <= RTOL * max(|r|, |c|) + RTOL * S,
     S being the largest finite |value| of that dataset in the reference file (so a velocity
     component near 0 in a field that peaks at 2 m/s may differ by 2e-12 m/s; the floor follows
@@ -29,8 +29,8 @@ would exceed --max-particle-steps (estimated from the particle count and first d
 then (example, sand_heap, snowball: their stresses would be round-off, their material laws
 untested) run until just after the first impact instead (IMPACT_END below; --no-impact turns
 this off). output.interval is half the shortened time, so each run writes 3 frames (t = 0,
-end / 2, end). Runs go to a temporary work directory (never into the
-repository; each scene's output.directory is replaced with --output) and run on 1 rank.
+end / 2, end). Runs are on 1 rank and write into a temporary work directory, never into the
+repository (each scene's output.directory is replaced with --output).
 
 Exit status: 0 when every scene matches, 1 when a scene does not (or the candidate fails to
 run), 2 on a usage error, a failed reference build or a failed reference run. One verdict line
@@ -45,11 +45,11 @@ Usage, from the repository root (a Python 3.11+ with numpy and h5py):
   python3 tests/compare_frames.py --reference-rev 7ed2839 --candidate build/firn
 
 Options: --scenes FILE... (default inputs/*.toml), --workdir DIR (default a new temporary
-directory, removed at the end unless --keep; a given DIR is kept), --keep (keep the runs'
-output), --rtol (1e-12), --fraction (0.02), --max-particle-steps (5e6), --min-steps (5),
---no-grid (no grid frames), --no-impact,
---set KEY=VALUE (extra override for both runs), --mpirun "..." (launcher, "" to run firn
-directly), --jobs N (build parallelism for --reference-rev, default 2), --timeout SECONDS per run.
+directory, removed at the end unless --keep; a given DIR is kept, the runs in it are removed
+unless --keep), --keep (keep the runs' output), --rtol (1e-12), --fraction (0.02), --max-particle-steps (5e6), --min-steps (5),
+--no-grid (no grid frames), --no-impact, --set KEY=VALUE (extra override for both runs),
+--mpirun "..." (launcher, "" to run firn directly), --jobs N (build parallelism for
+--reference-rev, default 2), --timeout SECONDS per run.
 """
 import argparse
 import csv
@@ -138,9 +138,11 @@ def build_reference(rev, workdir, jobs):
                     raise SetupError("reference build failed (%s):\n%s" % (shlex.join(cmd), tail))
         shutil.copy2(os.path.join(build, "firn"), exe)
     finally:
-        # The worktree only exists for this build: unregister it whatever happened.
-        git("worktree", "remove", "--force", src)
-        git("worktree", "prune")
+        # The worktree only exists for this build: unregister it whatever happened (only this
+        # one: `git worktree prune` would touch other worktrees' records too).
+        p = git("worktree", "remove", "--force", src)
+        if p.returncode != 0:
+            log("warning: git worktree remove %s failed (%s); remove it by hand" % (src, p.stderr.strip()))
         shutil.rmtree(build, ignore_errors=True)
     log("reference firn %s built in %.0f s" % (short, time.monotonic() - t0))
     return exe
@@ -165,7 +167,9 @@ def run_firn(args, firn, scene, sets, out_dir, log_path):
                            stderr=subprocess.STDOUT, text=True, timeout=args.timeout)
         text, ok = p.stdout, p.returncode == 0
     except subprocess.TimeoutExpired as e:
-        text, ok = (e.stdout or b"").decode(errors="replace") + "\n(timed out)", False
+        out = e.stdout or b""  # bytes even with text=True
+        text = (out.decode(errors="replace") if isinstance(out, bytes) else out) + "\n(timed out)"
+        ok = False
     wall = time.monotonic() - t0
     with open(log_path, "w") as f:
         f.write("$ %s\n%s" % (shlex.join(cmd), text))
