@@ -50,6 +50,15 @@ const char* to_string(Transfer t) {
 const char* to_string(TimeIntegrator i) {
   switch (i) {
     case TimeIntegrator::explicit_euler: return "explicit";
+    case TimeIntegrator::implicit_euler: return "implicit";
+  }
+  return "?";
+}
+
+const char* to_string(ImplicitPreconditioner p) {
+  switch (p) {
+    case ImplicitPreconditioner::block_jacobi: return "block_jacobi";
+    case ImplicitPreconditioner::mass: return "mass";
   }
   return "?";
 }

@@ -30,8 +30,12 @@ enum class WallType { sticky, slip, separate };
 /// or PETSc's default of equal numbers of nodes.
 enum class Balance { particles, nodes };
 enum class Transfer { mls, apic, pic, flip };
-/// The grid update of a step (integrator.hpp): "explicit" (the implicit one is to come).
-enum class TimeIntegrator { explicit_euler };
+/// The grid update of a step (integrator.hpp): "explicit" (symplectic Euler) or "implicit"
+/// (backward Euler, solved with PETSc SNES/KSP: implicit.hpp).
+enum class TimeIntegrator { explicit_euler, implicit_euler };
+/// The implicit solve's preconditioner: the per-node dim x dim blocks of mass + stiffness, or
+/// the mass alone (Jacobi on the mass matrix; for comparison).
+enum class ImplicitPreconditioner { block_jacobi, mass };
 enum class Shape { box, sphere, cylinder };
 enum class ColliderShape { plane, sphere, box, cylinder };
 
@@ -59,6 +63,17 @@ struct TimeSpec {
   double dt_max = 1e-3;
   std::optional<double> dt;  // fixed step; when set, cfl is not used
   TimeIntegrator integrator = TimeIntegrator::explicit_euler;
+};
+
+/// [implicit]: only with time.integrator = "implicit" (the solver's other settings come from
+/// PETSc's options database, prefix -implicit_).
+struct ImplicitSpec {
+  /// Newton stops when |residual|_2 <= tolerance * the step's momentum scale
+  /// sum_i m_i (|v*_i| + dt |g| + 1e-3 dx / dt) (implicit.hpp).
+  double tolerance = 1e-6;
+  int max_newton = 20;   // Newton iterations before the step is retried with dt / 2
+  int max_retries = 5;   // halvings of one step before the run stops (exit 2)
+  ImplicitPreconditioner preconditioner = ImplicitPreconditioner::block_jacobi;
 };
 
 struct PhysicsSpec {
@@ -123,6 +138,7 @@ struct Scene {
   std::string text;  // the scene text after --set overrides (stored in output)
   DomainSpec domain;
   TimeSpec time;
+  ImplicitSpec implicit;
   PhysicsSpec physics;
   std::vector<MaterialSpec> materials;
   std::vector<BodySpec> bodies;
@@ -143,6 +159,7 @@ const char* to_string(WallType);
 const char* to_string(Balance);
 const char* to_string(Transfer);
 const char* to_string(TimeIntegrator);
+const char* to_string(ImplicitPreconditioner);
 const char* to_string(Shape);
 const char* to_string(ColliderShape);
 
