@@ -68,6 +68,8 @@ add_library(firn_core
   src/grid.cpp
   src/transfer.cpp
   src/transfer_parts.cpp
+  src/implicit.cpp
+  src/implicit_particles.cpp
   src/grid_update.cpp
   src/integrator.cpp
   src/boundary.cpp

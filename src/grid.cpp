@@ -127,8 +127,14 @@ double* Grid<dim>::scatter_add() {
 }
 
 template <int dim>
+double* Grid<dim>::owned_array() {
+  if (!global_array_) FIRN_PETSC(VecGetArray(global_, &global_array_));
+  return global_array_;
+}
+
+template <int dim>
 const double* Grid<dim>::gather() {
-  FIRN_PETSC(VecRestoreArray(global_, &global_array_));
+  if (global_array_) FIRN_PETSC(VecRestoreArray(global_, &global_array_));
   global_array_ = nullptr;
   FIRN_PETSC(DMGlobalToLocalBegin(da_, global_, INSERT_VALUES, local_));
   FIRN_PETSC(DMGlobalToLocalEnd(da_, global_, INSERT_VALUES, local_));

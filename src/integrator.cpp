@@ -1,6 +1,7 @@
 #include "firn/integrator.hpp"
 
 #include "firn/grid_update.hpp"
+#include "firn/implicit.hpp"
 #include "firn/timing.hpp"
 
 namespace firn {
@@ -12,7 +13,7 @@ namespace {
 template <int dim>
 class ExplicitIntegrator final : public Integrator<dim> {
  public:
-  void update_grid(const StepInputs<dim>& in, Grid<dim>& grid) override {
+  double update_grid(const StepInputs<dim>& in, Grid<dim>& grid) override {
     static const PetscLogEvent p2g_event = register_log_event("FirnP2G");
     static const PetscLogEvent scatter_event = register_log_event("FirnScatterAdd");
     static const PetscLogEvent update_event = register_log_event("FirnGridUpdate");
@@ -35,20 +36,22 @@ class ExplicitIntegrator final : public Integrator<dim> {
       LogScope scope(boundary_event);
       in.boundaries.apply(grid, owned, in.time);  // moving colliders where they are at the step's start
     }
+    return in.dt;
   }
 };
 
 }  // namespace
 
 template <int dim>
-std::unique_ptr<Integrator<dim>> make_integrator(TimeIntegrator type) {
-  switch (type) {
+std::unique_ptr<Integrator<dim>> make_integrator(MPI_Comm comm, const Scene& scene) {
+  switch (scene.time.integrator) {
     case TimeIntegrator::explicit_euler: break;
+    case TimeIntegrator::implicit_euler: return make_implicit_integrator<dim>(comm, scene.implicit);
   }
   return std::make_unique<ExplicitIntegrator<dim>>();
 }
 
-template std::unique_ptr<Integrator<2>> make_integrator<2>(TimeIntegrator);
-template std::unique_ptr<Integrator<3>> make_integrator<3>(TimeIntegrator);
+template std::unique_ptr<Integrator<2>> make_integrator<2>(MPI_Comm, const Scene&);
+template std::unique_ptr<Integrator<3>> make_integrator<3>(MPI_Comm, const Scene&);
 
 }  // namespace firn

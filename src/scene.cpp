@@ -178,7 +178,7 @@ TimeSpec read_time(const TomlReader& c, const toml::table& t) {
              show(*t.get("dt")) + " is larger than time.end = " + format_number(s.end) +
                  " (allowed: 0 < dt <= end)");
   }
-  s.integrator = c.choice(t, "integrator", p, {TimeIntegrator::explicit_euler},
+  s.integrator = c.choice(t, "integrator", p, {TimeIntegrator::explicit_euler, TimeIntegrator::implicit_euler},
                           std::optional<TimeIntegrator>(TimeIntegrator::explicit_euler));
   return s;
 }

@@ -34,7 +34,8 @@ Simulation<dim>::Simulation(MPI_Comm comm, const Scene& scene, Seeding seeding) 
     lower_[d] = scene.domain.lower[d];
     upper_[d] = scene.domain.upper[d];
   }
-  integrator_ = make_integrator<dim>(scene.time.integrator);
+  integrator_ = make_integrator<dim>(comm, scene);
+  if (!integrator_->wave_speed_limited()) max_wave_speed_ = 0;  // implicit: dt from the motion alone
   const int dof = grid_dof(dim, transfer_.scheme);
   grid_ = std::make_unique<Grid<dim>>(comm, scene.domain, Kernel::ghost_width, dof);
   if (seeding == Seeding::lattice && scene.domain.balance == Balance::particles && size_ > 1) {
@@ -86,6 +87,7 @@ void Simulation<dim>::rebalance_if_needed() {
 
 template <int dim>
 double Simulation<dim>::stable_dt() const {
+  // Explicit: cfl dx / (max speed + wave speed); implicit: max_wave_speed_ is 0.
   if (scene_.time.dt) return *scene_.time.dt;
   const double c = state_.max_speed + max_wave_speed_;
   const double dt = c > 0 ? scene_.time.cfl * grid_->dx() / c : scene_.time.dt_max;
@@ -107,10 +109,11 @@ void Simulation<dim>::step(double dt) {
     rebalance_if_needed();
   if (sort_every > 0 && steps > 0 && steps % sort_every == 0) sort_particles<dim>(particles_, *grid_, materials_.size());
 
-  // 2. The grid update: the step's grid velocity on the owned nodes.
-  integrator_->update_grid({particles_, materials_, transfer_, *boundaries_, gravity_, scene_.physics.damping,
-                            state_.time, dt},
-                           *grid_);
+  // 2. The grid update: the step's grid velocity on the owned nodes (the implicit update may
+  // shorten the step).
+  dt = integrator_->update_grid({particles_, materials_, transfer_, *boundaries_, gravity_, scene_.physics.damping,
+                                 state_.time, dt, steps + 1},
+                                *grid_);
 
   // 3. G2P from the ghosted grid.
   const double* local;
@@ -234,6 +237,7 @@ void Simulation<dim>::run(Output* out) {
     if (!T.dt) dt = std::min(dt, state_.next_output - state_.time);  // adaptive steps land on frame times
     progress_wanted_ = rank_ == 0 && std::chrono::duration<double>(Clock::now() - last_progress).count() >= O.progress_seconds;
     step(dt);
+    dt = state_.dt;  // the step taken (the implicit update may have halved it)
     if (diagnostics_due()) out->append_diagnostics(diagnostics_row(dt));
     if (state_.time >= state_.next_output - eps) {
       if (out) write_frame(*out);

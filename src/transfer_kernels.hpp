@@ -135,6 +135,16 @@ FIRN_INLINE void store_slots(double* node, const Slots<dim>& s) {
   }
 }
 
+/// The matrix a force P2G scatters for particle p: the given stress (the implicit update's
+/// P(F) F_n^T or its differential, P2GForce::stress) or the model's Kirchhoff stress at F.
+template <P2GTerms terms, int dim, class Model, class MatF, class MatC>
+FIRN_INLINE Mat<dim> force_matrix(const Model& model, const P2GForce& force, const MatF& F, const MatC& C,
+                                  StateIn state, std::size_t p) {
+  if constexpr (terms == P2GTerms::force)
+    if (force.stress) return Eigen::Map<const Mat<dim>>(force.stress + dim * dim * p);
+  return model.kirchhoff(F, C, state);
+}
+
 /// MLS P2G of `terms`: node (a,b,c) gets w (base + sum_j d_j col[j]) with base = (m, m v) and
 /// col[j] = (0, A e_j), A = m C dx (inertia) - scale vol D^-1 tau dx (force), the MLS affine
 /// momentum of Hu et al. 2018, eq. 29 (scale = dt in the explicit step). The force alone is
@@ -156,7 +166,7 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
     // the stencil weights are computed after it rather than spilled around the call.
     const Eigen::Map<const Mat<dim>> C(&P.C[nm * p]), F(&Fs[nm * p]);
     Mat<dim> tau;
-    if constexpr (with_force) tau = model.kirchhoff(F, C, P.model_state(p));
+    if constexpr (with_force) tau = force_matrix<terms, dim>(model, force, F, C, P.model_state(p), p);
     const double m = P.mass[p], vol = P.volume0[p];
     const Box<dim, Kernel> box(&P.x[dim * p], grid, L);
     // (Built whole, from scalars: lane-by-lane stores read back as a vector stall on store
@@ -248,7 +258,7 @@ void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
     const Eigen::Map<const Mat<dim>> C(&P.C[nm * p]), F(&Fs[nm * p]);
     const double m = P.mass[p], vol = P.volume0[p];
     Mat<dim> tau = Mat<dim>::Zero();
-    if constexpr (with_force) tau = model.kirchhoff(F, C, P.model_state(p));
+    if constexpr (with_force) tau = force_matrix<terms, dim>(model, force, F, C, P.model_state(p), p);
 
     Mat<dim> A = Mat<dim>::Zero();
     if constexpr (scheme == Transfer::apic) A = m * C * dx;
@@ -388,6 +398,34 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
     }
   }
   report.max_speed = std::sqrt(max_speed2);
+}
+
+/// Visit a particle's stencil nodes with the weight gradient q_i the scheme's G2P uses for the
+/// velocity gradient (grad v = sum_i v_i q_i^T): MLS's consistent D^-1 w_i (x_i - x_p)
+/// (Hu et al. 2018), otherwise the kernel gradient grad w_i. f(offset of the node in the
+/// ghosted local array, in doubles; q). The implicit update's gathers and scatters use it, so
+/// that its energy, gradient and Hessian agree with each other and with the explicit step.
+template <int dim, class Kernel, Transfer scheme, class F>
+FIRN_INLINE void for_each_gradient_weight(const Box<dim, Kernel>& box, const LocalLayout<dim>& L, double inv_dx,
+                                          F&& f) {
+  constexpr int n = Kernel::support;
+  for (int c = 0; c < Box<dim, Kernel>::nz; ++c)
+    for (int b = 0; b < n; ++b)
+      for (int a = 0; a < n; ++a) {
+        const std::ptrdiff_t offset = box.origin + a * L.stride[0] + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
+        Vec<dim> q;
+        if constexpr (scheme == Transfer::mls) {
+          const double w = box.w[0][a] * box.w[1][b] * box.w[2][c], s = Kernel::inertia_inv * inv_dx * w;
+          q[0] = s * box.d[0][a];
+          q[1] = s * box.d[1][b];
+          if constexpr (dim == 3) q[2] = s * box.d[2][c];
+        } else {
+          q[0] = inv_dx * box.dw[0][a] * box.w[1][b] * box.w[2][c];
+          q[1] = inv_dx * box.w[0][a] * box.dw[1][b] * box.w[2][c];
+          if constexpr (dim == 3) q[2] = inv_dx * box.w[0][a] * box.w[1][b] * box.dw[2][c];
+        }
+        f(offset, q);
+      }
 }
 
 template <int dim, class Kernel, Transfer scheme, P2GTerms terms>

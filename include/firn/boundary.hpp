@@ -166,6 +166,13 @@ class Boundaries {
   /// v = collide(v, n, type, friction, obstacle velocity).
   void apply(const Grid<dim>& grid, double* owned, double time = 0.0) const;
 
+  /// What apply() does, as a visit: f(k, normal, type, friction, obstacle velocity) for every
+  /// contact of an owned node k (index into grid.owned()) with mass (slot 0 of `owned` > 0),
+  /// walls first, then colliders, in the order apply() applies them. The implicit update
+  /// builds its velocity constraints from the same contacts.
+  template <class F>
+  void for_each_contact(const Grid<dim>& grid, const double* owned, double time, F&& f) const;
+
  private:
   struct Wall {
     int axis, side;       // side 0: lower face, 1: upper face
@@ -176,5 +183,64 @@ class Boundaries {
   std::vector<Wall> walls_;
   std::vector<ColliderSpec> colliders_;
 };
+
+template <int dim>
+template <class F>
+void Boundaries<dim>::for_each_contact(const Grid<dim>& grid, const double* owned, double time, F&& f) const {
+  const NodeBox& box = grid.owned();
+  const int dof = grid.dof();
+  const Vec<dim> still = Vec<dim>::Zero();
+  for (const Wall& w : walls_) {
+    // The part of the wall's slab this rank owns.
+    std::array<PetscInt, 3> lo = box.start, hi;
+    for (int d = 0; d < 3; ++d) hi[d] = box.start[d] + box.size[d];
+    lo[w.axis] = std::max(lo[w.axis], w.first);
+    hi[w.axis] = std::min(hi[w.axis], w.last + 1);
+    for (PetscInt k = lo[2]; k < hi[2]; ++k)
+      for (PetscInt j = lo[1]; j < hi[1]; ++j)
+        for (PetscInt i = lo[0]; i < hi[0]; ++i) {
+          const PetscInt node = box.index(i, j, k);
+          if (owned[std::ptrdiff_t(node) * dof] <= 0) continue;
+          f(node, w.normal, w.obstacle.type, w.obstacle.friction, still);
+        }
+  }
+
+  // Colliders: every owned node with mass (for a bounded collider, only those in its bounding
+  // box, one node of margin) whose signed distance is <= 0.
+  const double dx = grid.dx();
+  const Vec<dim>& origin = grid.origin();
+  for (const ColliderSpec& c : colliders_) {
+    std::array<PetscInt, 3> lo = box.start, hi;
+    for (int d = 0; d < 3; ++d) hi[d] = box.start[d] + box.size[d];
+    std::array<double, 3> blo, bhi;
+    if (collider_bounds(c, dim, time, blo, bhi)) {
+      bool empty = false;
+      for (int d = 0; d < dim; ++d) {
+        // Clamp in floating point first, so far-away obstacles cannot overflow the cast.
+        const double limit = double(grid.nodes()[d]) + 1;
+        const double a = std::clamp(std::floor((blo[d] - origin[d]) / dx) - 1, -1.0, limit);
+        const double b = std::clamp(std::ceil((bhi[d] - origin[d]) / dx) + 1, -1.0, limit);
+        lo[d] = std::max(lo[d], PetscInt(a));
+        hi[d] = std::min(hi[d], PetscInt(b) + 1);
+        empty = empty || lo[d] >= hi[d];
+      }
+      if (empty) continue;
+    }
+    Vec<dim> v_obstacle;
+    for (int d = 0; d < dim; ++d) v_obstacle[d] = c.velocity[d];
+    for (PetscInt k = lo[2]; k < hi[2]; ++k)
+      for (PetscInt j = lo[1]; j < hi[1]; ++j)
+        for (PetscInt i = lo[0]; i < hi[0]; ++i) {
+          const PetscInt node = box.index(i, j, k);
+          if (owned[std::ptrdiff_t(node) * dof] <= 0) continue;
+          const PetscInt n[3] = {i, j, k};
+          Vec<dim> x;
+          for (int d = 0; d < dim; ++d) x[d] = origin[d] + double(n[d]) * dx;
+          const Contact<dim> contact = collider_distance<dim>(c, x, time);
+          if (contact.phi > 0) continue;
+          f(node, contact.normal, c.type, c.friction, v_obstacle);
+        }
+  }
+}
 
 }  // namespace firn

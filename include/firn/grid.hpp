@@ -65,6 +65,9 @@ class Grid {
   /// Sum ghost contributions into their owners (DMLocalToGlobal, ADD_VALUES); returns the
   /// owned array (dof per owned node) for the grid update and boundary conditions.
   double* scatter_add();
+  /// The owned array (dof per owned node) without a halo exchange, to set the node values a
+  /// gather() then spreads (the implicit update's trial velocities). Valid until gather().
+  double* owned_array();
   /// Fill ghosts from owners (DMGlobalToLocal, INSERT_VALUES); returns the ghosted local array
   /// for G2P (read only).
   const double* gather();

@@ -2,12 +2,14 @@
 // the owned nodes, boundary conditions and colliders applied. time.integrator selects it:
 //   "explicit"  (default) P2G of mass, momentum and the dt f impulse in one pass
 //               (p2g_explicit), the sum over ranks, v = p / m + dt g, then the boundaries.
-// The implicit update (backward Euler solved with PETSc SNES/KSP) plugs in here: it needs the
-// particles and materials (for the force at a trial velocity, p2g_force) and the boundaries
-// (to project its vectors), which is why StepInputs hands it all of them.
+//   "implicit"  backward Euler, the minimum of the step's incremental potential found with PETSc
+//               SNES/KSP (implicit.hpp): it needs the particles and materials (for the force
+//               at a trial velocity) and the boundaries (to constrain its vectors), which is
+//               why StepInputs hands it all of them.
 #pragma once
 
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "firn/boundary.hpp"
@@ -31,6 +33,7 @@ struct StepInputs {
   double damping;  // 1/s, physics.damping
   double time;     // at the step's start (where moving colliders are)
   double dt;
+  long step = 0;   // the step's number (1 for the first), for messages
 };
 
 template <int dim>
@@ -38,12 +41,20 @@ class Integrator {
  public:
   virtual ~Integrator() = default;
   /// Collective: the step's grid velocity in grid's owned nodes (slots 1..dim; FLIP also the
-  /// velocity before the update in slots 1+dim..2 dim), ready for Grid::gather().
-  virtual void update_grid(const StepInputs<dim>& in, Grid<dim>& grid) = 0;
+  /// velocity before the update in slots 1+dim..2 dim), ready for Grid::gather(). Returns the
+  /// step size it used: in.dt, or less if the integrator had to shorten the step (the implicit
+  /// one halves it when Newton does not converge). Throws StepFailure if it cannot take one.
+  virtual double update_grid(const StepInputs<dim>& in, Grid<dim>& grid) = 0;
+
+  /// Whether the step size is limited by the materials' wave speed (the explicit CFL).
+  virtual bool wave_speed_limited() const { return true; }
+  /// Extra diagnostics.csv columns, and their values since the previous call (then reset).
+  virtual std::vector<std::string> diagnostics_columns() const { return {}; }
+  virtual std::vector<double> take_diagnostics() { return {}; }
 };
 
-/// The integrator time.integrator names.
+/// The integrator time.integrator names (with its settings from the scene).
 template <int dim>
-std::unique_ptr<Integrator<dim>> make_integrator(TimeIntegrator type);
+std::unique_ptr<Integrator<dim>> make_integrator(MPI_Comm comm, const Scene& scene);
 
 }  // namespace firn

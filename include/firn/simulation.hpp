@@ -34,9 +34,11 @@ class Simulation {
   Simulation(MPI_Comm comm, const Scene& scene, Seeding seeding = Seeding::lattice);
   ~Simulation();
 
-  /// One step of size dt (collective). Throws StepFailure if the step blew up.
+  /// One step of size dt, or less if the implicit update had to shorten it (collective; state()
+  /// .dt is the size taken). Throws StepFailure if the step blew up.
   void step(double dt);
-  /// The next step size: fixed, or cfl dx / (max speed + wave speed) capped by dt_max.
+  /// The next step size: fixed, or cfl dx / (max speed + wave speed) capped by dt_max (the
+  /// implicit integrator: cfl dx / max speed, no wave speed).
   double stable_dt() const;
   /// The run from the current state to time.end, writing frames and diagnostics to `out` (may
   /// be null). Throws Interrupted after a stop signal (the frame is written first).

@@ -53,6 +53,9 @@ struct P2GForce {
   int slot = 1;
   /// nmat doubles per particle to take tau from instead of the particles' F (a trial state); null: F.
   const double* deformation = nullptr;
+  /// nmat doubles per particle: the matrix to scatter in place of tau (the implicit update's
+  /// P(F) F_n^T and its differential); null: the model's Kirchhoff stress. p2g_force only.
+  const double* stress = nullptr;
 };
 
 /// Where the explicit step puts the dt f impulse: into the momentum, or for FLIP in slots of

@@ -144,42 +144,76 @@ Mat<dim> first_piola(const Model& m, const Mat<dim>& F, StateIn s = StateIn()) {
   return m.kirchhoff(F, Mat<dim>::Zero(), s) * F.inverse().transpose();
 }
 
-/// The differential dP of P(F) at F in direction dF, for an isotropic model given by its
-/// principal stresses p(sigma) and their derivatives H = dp/dsigma (the model's state held
-/// fixed). With F = U diag(sigma) V^T and dF^ = U^T dF V (Irving et al. 2004; Stomakhin et al.
-/// 2012, supplement):
+/// The tangent of an isotropic model at F, in its principal frame: the differential dP of
+/// P(F) in any direction dF (the model's state held fixed), and P itself. With
+/// F = U diag(sigma) V^T, dF^ = U^T dF V and H = dp/dsigma (Irving et al. 2004; Stomakhin et
+/// al. 2012, supplement):
 ///   dP^_ii = sum_j H_ij dF^_jj,
 ///   [dP^_ij, dP^_ji] = [[(a+b)/2, (a-b)/2], [(a-b)/2, (a+b)/2]] [dF^_ij, dF^_ji]  (i < j),
 ///   a = (p_i - p_j) / (sigma_i - sigma_j),  b = (p_i + p_j) / (sigma_i + sigma_j),
 /// and dP = U dP^ V^T. For sigma_i -> sigma_j, a -> H_ii - H_ij (p is the gradient of a
-/// symmetric function). `project_psd` clamps the eigenvalues of H and of each 2x2 block
-/// (a and b) at zero: the positive semi-definite tangent a Newton solve needs far from rest.
+/// symmetric function). `project_psd` clamps the eigenvalues of H and of each 2x2 block (a and
+/// b) at zero: the positive semi-definite tangent a Newton solve needs far from rest. Where
+/// the tangent is already positive semi-definite the projection changes nothing.
+template <int dim>
+struct PrincipalTangent {
+  static constexpr int pairs = dim * (dim - 1) / 2;  // (0,1) (, (0,2), (1,2))
+  Mat<dim> U, V, H;
+  Vec<dim> sigma, p;                 // singular values, principal stresses
+  double a[pairs > 0 ? pairs : 1], b[pairs > 0 ? pairs : 1];
+
+  /// P = U diag(p) V^T.
+  Mat<dim> piola() const { return U * p.asDiagonal() * V.transpose(); }
+  /// dP in direction dF.
+  Mat<dim> apply(const Mat<dim>& dF) const {
+    const Mat<dim> dFh = U.transpose() * dF * V;
+    Mat<dim> dPh = Mat<dim>::Zero();
+    dPh.diagonal() = H * dFh.diagonal();
+    int k = 0;
+    for (int i = 0; i < dim; ++i)
+      for (int j = i + 1; j < dim; ++j, ++k) {
+        dPh(i, j) = 0.5 * (a[k] + b[k]) * dFh(i, j) + 0.5 * (a[k] - b[k]) * dFh(j, i);
+        dPh(j, i) = 0.5 * (a[k] - b[k]) * dFh(i, j) + 0.5 * (a[k] + b[k]) * dFh(j, i);
+      }
+    return U * dPh * V.transpose();
+  }
+};
+
 template <class Model, int dim>
-Mat<dim> stress_differential(const Model& m, const Mat<dim>& F, StateIn s, const Mat<dim>& dF,
-                             bool project_psd = false) {
+PrincipalTangent<dim> principal_tangent(const Model& m, const Mat<dim>& F, StateIn s, bool project_psd = false) {
   const SVD<dim> svd = svd_rotations<dim>(F);
+  PrincipalTangent<dim> t;
+  t.U = svd.U;
+  t.V = svd.V;
+  t.sigma = svd.sigma;
   const Vec<dim>& sigma = svd.sigma;
-  const Vec<dim> p = m.principal_piola(sigma, s);
+  t.p = m.principal_piola(sigma, s);
+  const Vec<dim>& p = t.p;
   const Mat<dim> H0 = m.principal_piola_derivative(sigma, s);
-  Mat<dim> H = H0;
+  t.H = H0;
   if (project_psd) {
     const Eigen::SelfAdjointEigenSolver<Mat<dim>> eig(0.5 * (H0 + H0.transpose()));
-    H = eig.eigenvectors() * eig.eigenvalues().cwiseMax(0.0).asDiagonal() * eig.eigenvectors().transpose();
+    t.H = eig.eigenvectors() * eig.eigenvalues().cwiseMax(0.0).asDiagonal() * eig.eigenvectors().transpose();
   }
-  const Mat<dim> dFh = svd.U.transpose() * dF * svd.V;
-  Mat<dim> dPh = Mat<dim>::Zero();
-  dPh.diagonal() = H * dFh.diagonal();
+  int k = 0;
   for (int i = 0; i < dim; ++i)
-    for (int j = i + 1; j < dim; ++j) {
+    for (int j = i + 1; j < dim; ++j, ++k) {
       const double scale = std::abs(sigma(i)) + std::abs(sigma(j)) + 1e-300;
       const double diff = sigma(i) - sigma(j), sum = sigma(i) + sigma(j);
       double a = std::abs(diff) > 1e-8 * scale ? (p(i) - p(j)) / diff : H0(i, i) - H0(i, j);
       double b = (p(i) + p(j)) / (std::abs(sum) > 1e-8 * scale ? sum : std::copysign(1e-8 * scale, sum));
       if (project_psd) a = std::max(a, 0.0), b = std::max(b, 0.0);
-      dPh(i, j) = 0.5 * (a + b) * dFh(i, j) + 0.5 * (a - b) * dFh(j, i);
-      dPh(j, i) = 0.5 * (a - b) * dFh(i, j) + 0.5 * (a + b) * dFh(j, i);
+      t.a[k] = a;
+      t.b[k] = b;
     }
-  return svd.U * dPh * svd.V.transpose();
+  return t;
+}
+
+/// The differential dP of P(F) at F in direction dF (PrincipalTangent above).
+template <class Model, int dim>
+Mat<dim> stress_differential(const Model& m, const Mat<dim>& F, StateIn s, const Mat<dim>& dF,
+                             bool project_psd = false) {
+  return principal_tangent(m, F, s, project_psd).apply(dF);
 }
 
 /// Product of the entries of v other than i (and j): J / sigma_i without dividing by sigma_i.

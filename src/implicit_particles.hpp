@@ -1,0 +1,53 @@
+// The particle loops of the implicit update (implicit.hpp), private to src/implicit.cpp. Each
+// reads a grid velocity (or a direction) from the ghosted local grid array (slots 1..dim) and
+// uses the velocity gradient of the scheme's G2P (for_each_gradient_weight in
+// transfer_kernels.hpp): grad v_p = sum_i v_i q_ip^T, F_p(v) = (I + dt grad v_p) F_p^n.
+// Forces go back to the grid through p2g_force with P2GForce::stress.
+#pragma once
+
+#include <vector>
+
+#include "firn/grid.hpp"
+#include "firn/materials.hpp"
+#include "firn/particles.hpp"
+#include "firn/scene.hpp"
+
+namespace firn::implicit {
+
+/// The particles of one step, and the step.
+template <int dim>
+struct ParticleLoop {
+  const Particles<dim>& particles;
+  const std::vector<Material<dim>>& materials;
+  Transfer scheme;
+  const Grid<dim>& grid;
+  double dt;
+};
+
+/// sum_p V_p psi(F_p(v)) over this rank's particles (+inf if a model that cannot invert gets
+/// J <= 0: the line search then backs off), and if `stress` is not null, P(F_p(v)) (F_p^n)^T
+/// per particle (nmat doubles): the matrix whose scatter is the gradient of that sum.
+template <int dim>
+double strain_energy(const ParticleLoop<dim>& loop, const double* local, double* stress);
+
+/// The linearisation at v: per particle the nmat x nmat matrix T_p (column-major) with
+/// vec(dP(dt G F^n) (F^n)^T) = T_p vec(G), the stress differential of the model at F_p(v)
+/// (made positive semi-definite with `project_psd`), for a velocity-gradient direction G.
+template <int dim>
+void linearize(const ParticleLoop<dim>& loop, const double* local, bool project_psd, double* tangents);
+
+/// stress_p = T_p vec(grad u_p) for the direction u in `local`.
+template <int dim>
+void tangent_stress(const ParticleLoop<dim>& loop, const double* local, const double* tangents, double* stress);
+
+/// The diagonal blocks of the stiffness: K_i[a][b] += factor V_p sum_{j,l} T_p[(a,j),(b,l)]
+/// q_ip,j q_ip,l into `blocks`, a ghosted array of dim*dim doubles per node (row-major a, b).
+template <int dim>
+void scatter_stiffness_blocks(const ParticleLoop<dim>& loop, const double* tangents, double factor, double* blocks);
+
+/// The viscous part of the Kirchhoff stress at the step's start, tau(F^n, C^n) - tau(F^n, 0)
+/// (treated explicitly: it is not part of the energy); true if any is non-zero on this rank.
+template <int dim>
+bool viscous_stress(const ParticleLoop<dim>& loop, double* stress);
+
+}  // namespace firn::implicit
