@@ -1,9 +1,9 @@
 // Scene parsing and validation: a TOML file becomes the plain structs of scene.hpp.
 //
 // This file holds the entry points (parse_scene, load_scene), the small sections ([domain],
-// [time], [physics], [output]) and the enums' names. The TOML layer (typed getters whose errors
-// name the file, line, key and allowed values; --set overrides) is toml_reader.hpp; materials
-// are read in scene_materials.cpp, bodies and colliders in scene_bodies.cpp.
+// [time], [implicit], [physics], [output]) and the enums' names. The TOML layer (typed getters
+// whose errors name the file, line, key and allowed values; --set overrides) is toml_reader.hpp;
+// materials are read in scene_materials.cpp, bodies and colliders in scene_bodies.cpp.
 #include "firn/scene.hpp"
 
 #include "firn/toml_reader.hpp"
@@ -178,8 +178,31 @@ TimeSpec read_time(const TomlReader& c, const toml::table& t) {
              show(*t.get("dt")) + " is larger than time.end = " + format_number(s.end) +
                  " (allowed: 0 < dt <= end)");
   }
-  s.integrator = c.choice(t, "integrator", p, {TimeIntegrator::explicit_euler},
+  s.integrator = c.choice(t, "integrator", p,
+                          {TimeIntegrator::explicit_euler, TimeIntegrator::implicit_euler},
                           std::optional<TimeIntegrator>(TimeIntegrator::explicit_euler));
+  return s;
+}
+
+/// [implicit] (optional): only with time.integrator = "implicit"; absent keys keep ImplicitSpec's
+/// defaults.
+ImplicitSpec read_implicit(const TomlReader& c, const toml::table* t, const TimeSpec& time) {
+  const std::string p = "implicit";
+  ImplicitSpec s;
+  if (!t) return s;
+  if (time.integrator != TimeIntegrator::implicit_euler) {
+    const toml::node* integrator = c.at("time.integrator");
+    c.fail(c.blame({c.at(p), integrator}), p,
+           "the [implicit] table needs time.integrator = \"implicit\" (time.integrator is \"" +
+               std::string(to_string(time.integrator)) + "\"" + (integrator ? "" : ", the default") + ")");
+  }
+  c.check_keys(*t, p, {"tolerance", "max_newton", "max_retries", "preconditioner"});
+  s.tolerance = c.number(*t, "tolerance", p, s.tolerance, positive());
+  s.max_newton = c.small_integer(*t, "max_newton", p, s.max_newton, Range{1, inf});
+  s.max_retries = c.small_integer(*t, "max_retries", p, s.max_retries, non_negative());
+  s.preconditioner = c.choice(*t, "preconditioner", p,
+                              {ImplicitPreconditioner::block_jacobi, ImplicitPreconditioner::mass},
+                              std::optional<ImplicitPreconditioner>(s.preconditioner));
   return s;
 }
 
@@ -229,9 +252,10 @@ Scene parse_scene(const std::string& text, const std::string& file,
 
   const TomlReader c(file, doc);
   const toml::table empty;
-  c.check_keys(doc, "", {"domain", "time", "physics", "materials", "bodies", "colliders", "output"});
+  c.check_keys(doc, "", {"domain", "time", "implicit", "physics", "materials", "bodies", "colliders", "output"});
   s.domain = read_domain(c, *c.table(doc, "domain", "", true));
   s.time = read_time(c, *c.table(doc, "time", "", true));
+  s.implicit = read_implicit(c, c.table(doc, "implicit", "", false), s.time);
   const toml::table* physics = c.table(doc, "physics", "", false);
   s.physics = read_physics(c, physics ? *physics : empty, s.domain.dim);
   s.materials = read_materials(c, file);

@@ -295,7 +295,8 @@ TEST(SceneErrors, UnknownKeyNamesKeyLineAndAllowedKeys) {
 
 TEST(SceneErrors, UnknownTable) {
   const std::string text = example + "[solver]\nkind = \"cg\"\n";
-  expect_error(text, {line_of(text, "[solver]"), "solver: unknown key", "allowed: domain, time, physics"});
+  expect_error(text, {line_of(text, "[solver]"), "solver: unknown key",
+                      "allowed: domain, time, implicit, physics, materials, bodies, colliders, output"});
 }
 
 TEST(SceneErrors, UnknownNestedKeys) {
@@ -818,11 +819,115 @@ TEST(SceneMaterials, HenckyReadsItsOwnKeys) {
                {"materials.snow.poisson_ratio", "out of range"});
 }
 
-// time.integrator selects the grid update: "explicit" is the default and the only one so far.
+// time.integrator selects the grid update: "explicit" (the default) or "implicit".
 TEST(SceneTime, IntegratorKey) {
   EXPECT_EQ(parse(kPlastic).time.integrator, firn::TimeIntegrator::explicit_euler);
   EXPECT_EQ(parse(edit(kPlastic, "end = 1", "end = 1\nintegrator = \"explicit\"")).time.integrator,
             firn::TimeIntegrator::explicit_euler);
-  expect_error(edit(kPlastic, "end = 1", "end = 1\nintegrator = \"implicit\""),
-               {"time.integrator", "\"implicit\" is not a valid integrator (allowed: explicit)"});
+  EXPECT_EQ(parse(edit(kPlastic, "end = 1", "end = 1\nintegrator = \"implicit\"")).time.integrator,
+            firn::TimeIntegrator::implicit_euler);
+  EXPECT_EQ(parse(kPlastic, {"time.integrator=\"implicit\""}).time.integrator, firn::TimeIntegrator::implicit_euler);
+  const std::string text = edit(kPlastic, "end = 1", "end = 1\nintegrator = \"rk4\"");
+  expect_error(text, {line_of(text, "rk4"), "time.integrator", "\"rk4\" is not a valid integrator (allowed: explicit, implicit)"});
+}
+
+// --- [implicit]: the implicit integrator's settings -----------------------------------------
+
+// kPlastic with time.integrator = "implicit" and an [implicit] table holding `keys`.
+std::string implicit_scene(const std::string& keys) {
+  return edit(kPlastic, "end = 1", "end = 1\nintegrator = \"implicit\"") + "[implicit]\n" + keys;
+}
+
+TEST(SceneImplicit, Defaults) {
+  for (const firn::Scene& s : {parse(kPlastic), parse(edit(kPlastic, "end = 1", "end = 1\nintegrator = \"implicit\"")),
+                               parse(implicit_scene(""))}) {
+    EXPECT_EQ(s.implicit.tolerance, 1e-6);
+    EXPECT_EQ(s.implicit.max_newton, 20);
+    EXPECT_EQ(s.implicit.max_retries, 5);
+    EXPECT_EQ(s.implicit.preconditioner, firn::ImplicitPreconditioner::block_jacobi);
+  }
+  EXPECT_STREQ(firn::to_string(firn::TimeIntegrator::implicit_euler), "implicit");
+  EXPECT_STREQ(firn::to_string(firn::ImplicitPreconditioner::block_jacobi), "block_jacobi");
+  EXPECT_STREQ(firn::to_string(firn::ImplicitPreconditioner::mass), "mass");
+}
+
+TEST(SceneImplicit, ValuesRead) {
+  const firn::Scene s =
+      parse(implicit_scene("tolerance = 1e-9\nmax_newton = 7\nmax_retries = 0\npreconditioner = \"mass\"\n"));
+  EXPECT_EQ(s.time.integrator, firn::TimeIntegrator::implicit_euler);
+  EXPECT_EQ(s.implicit.tolerance, 1e-9);
+  EXPECT_EQ(s.implicit.max_newton, 7);
+  EXPECT_EQ(s.implicit.max_retries, 0);
+  EXPECT_EQ(s.implicit.preconditioner, firn::ImplicitPreconditioner::mass);
+  EXPECT_EQ(parse(implicit_scene("tolerance = 1\n")).implicit.tolerance, 1.0);  // an integer is a number
+  EXPECT_EQ(parse(implicit_scene("preconditioner = \"block_jacobi\"\n")).implicit.preconditioner,
+            firn::ImplicitPreconditioner::block_jacobi);
+  // --set can choose the integrator and create the table.
+  const firn::Scene o = parse(kPlastic, {"time.integrator=\"implicit\"", "implicit.max_newton=3",
+                                         "implicit.preconditioner=\"mass\"", "implicit.tolerance=1.2345678901234567e-7"});
+  EXPECT_EQ(o.implicit.max_newton, 3);
+  EXPECT_EQ(o.implicit.preconditioner, firn::ImplicitPreconditioner::mass);
+  EXPECT_EQ(o.implicit.tolerance, 1.2345678901234567e-7);
+  EXPECT_EQ(o.implicit.max_retries, 5);
+  // The stored text (Scene::text) reads back to the same settings.
+  const firn::Scene again = parse(o.text);
+  EXPECT_EQ(again.time.integrator, firn::TimeIntegrator::implicit_euler);
+  EXPECT_EQ(again.implicit.max_newton, 3);
+  EXPECT_EQ(again.implicit.preconditioner, firn::ImplicitPreconditioner::mass);
+  EXPECT_EQ(again.implicit.tolerance, 1.2345678901234567e-7);
+}
+
+TEST(SceneImplicit, UnknownKeyNamesKeyLineAndAllowedKeys) {
+  const std::string text = implicit_scene("tolerance = 1e-8\nmax_iterations = 5\n");
+  EXPECT_EQ(error_of(text), line_of(text, "max_iterations") +
+                                "1: implicit.max_iterations: unknown key (allowed: tolerance, max_newton, "
+                                "max_retries, preconditioner)");
+  expect_error(kPlastic, {"scene.toml: --set implicit.ksp: unknown key (allowed: tolerance, max_newton"},
+               {"time.integrator=\"implicit\"", "implicit.ksp=\"cg\""});
+}
+
+TEST(SceneImplicit, Ranges) {
+  std::string text = implicit_scene("tolerance = 0.0\n");
+  expect_error(text, {line_of(text, "tolerance"), "implicit.tolerance: 0.0 is out of range (allowed: tolerance > 0)"});
+  text = implicit_scene("tolerance = -0.5\n");
+  expect_error(text, {line_of(text, "tolerance"), "implicit.tolerance: -0.5 is out of range (allowed: tolerance > 0)"});
+  expect_error(implicit_scene("tolerance = nan\n"), {"implicit.tolerance: nan is out of range"});
+  expect_error(implicit_scene("tolerance = \"tight\"\n"), {"implicit.tolerance: \"tight\" is a string, expected a number"});
+  text = implicit_scene("max_newton = 0\n");
+  expect_error(text, {line_of(text, "max_newton"), "implicit.max_newton: 0 is out of range (allowed: max_newton >= 1)"});
+  text = implicit_scene("max_newton = 2.5\n");
+  expect_error(text, {line_of(text, "max_newton"), "implicit.max_newton: 2.5 is a float, expected an integer"});
+  text = implicit_scene("max_retries = -1\n");
+  expect_error(text, {line_of(text, "max_retries"), "implicit.max_retries: -1 is out of range (allowed: max_retries >= 0)"});
+  expect_error(implicit_scene("max_retries = 4294967296\n"), {"implicit.max_retries: 4294967296"});
+}
+
+TEST(SceneImplicit, BadPreconditioner) {
+  std::string text = implicit_scene("preconditioner = \"ilu\"\n");
+  expect_error(text, {line_of(text, "ilu"), "implicit.preconditioner: \"ilu\" is not a valid preconditioner",
+                      "(allowed: block_jacobi, mass)"});
+  text = implicit_scene("preconditioner = 1\n");
+  expect_error(text, {line_of(text, "preconditioner"), "implicit.preconditioner: 1 is an integer, expected a string",
+                      "(allowed: block_jacobi, mass)"});
+}
+
+// [implicit] (any key, or none) without time.integrator = "implicit" is an error, not silently ignored.
+TEST(SceneImplicit, NeedsTheImplicitIntegrator) {
+  const std::string needs = "implicit: the [implicit] table needs time.integrator = \"implicit\"";
+  std::string text = kPlastic + std::string("[implicit]\ntolerance = 1e-8\n");
+  EXPECT_EQ(error_of(text), line_of(text, "[implicit]") + "1: " + needs +
+                                " (time.integrator is \"explicit\", the default)");
+  text = edit(kPlastic, "end = 1", "end = 1\nintegrator = \"explicit\"") + "[implicit]\nmax_newton = 3\n";
+  expect_error(text, {line_of(text, "[implicit]"), needs, "(time.integrator is \"explicit\")"});
+  text = kPlastic + std::string("[implicit]\n");  // an empty table too
+  expect_error(text, {line_of(text, "[implicit]"), needs});
+  text = kPlastic + std::string("[implicit]\nbogus = 1\n");  // before the keys are checked
+  expect_error(text, {line_of(text, "[implicit]"), needs});
+  text = "implicit.tolerance = 1e-8\n" + std::string(kPlastic);  // a dotted key makes the table
+  expect_error(text, {"scene.toml:1:", needs});
+  expect_error(kPlastic, {"scene.toml: --set implicit.tolerance: " + needs}, {"implicit.tolerance=1e-8"});
+  // An override of time.integrator is the likely culprit, so the message names it.
+  expect_error(implicit_scene("tolerance = 1e-8\n"), {"scene.toml: --set time.integrator: " + needs},
+               {"time.integrator=\"explicit\""});
+  expect_error("implicit = 3\n" + std::string(kPlastic), {"scene.toml:1:12: implicit: 3 is an integer, expected a table"});
 }
