@@ -3,9 +3,9 @@
 
 Usage: bad_input_cli.py FIRN_EXECUTABLE BAD_INPUTS_DIR
 
-For every case below, runs `firn SCENE [--set KEY=VALUE ...] --output <fresh tmp dir>/out` with
-the fresh tmp dir as the working directory, and checks that
-  - the exit status is not 0,
+For every case below, runs `firn SCENE [--set KEY=VALUE ...] [PETSc options] --output <fresh tmp
+dir>/out` with the fresh tmp dir as the working directory, and checks that
+  - the exit status is 1 (bad input, README's "Exit status"),
   - stderr contains every expected substring (the key path, and the line:column where the
     mistake is in a file), so the message names the problem,
   - nothing was written: <tmp>/out does not exist and the tmp dir is still empty.
@@ -59,6 +59,12 @@ FILE_CASES = {
     "collider_zero_normal.toml": ["collider_zero_normal.toml:42:10:", "colliders.0.normal",
                                   "is not a usable normal", "non-zero"],
     "empty.toml": ["empty.toml: domain: missing required key"],
+    "implicit_unknown_key.toml": ["implicit_unknown_key.toml:18:1:", "implicit.max_iterations: unknown key",
+                                  "allowed: tolerance, max_newton, max_retries, preconditioner"],
+    "implicit_tolerance.toml": ["implicit_tolerance.toml:17:13:", "implicit.tolerance: 0.0 is out of range",
+                                "allowed: tolerance > 0"],
+    "implicit_explicit_integrator.toml": ["implicit_explicit_integrator.toml:15:1:", "implicit: the [implicit] table",
+                                          'needs time.integrator = "implicit"'],
 }
 
 # name -> (--set arguments applied to good.toml, substrings stderr must contain)
@@ -73,6 +79,14 @@ SET_CASES = {
     "set_unknown_key": (["domain.foo=1"], ["good.toml: --set domain.foo", "unknown key"]),
     "set_body_outside": (["domain.upper=[1.0, 0.3]"],
                          ["good.toml: --set domain.upper", "bodies.1.center", "outside the domain"]),
+    "set_implicit_with_explicit": (["implicit.max_newton=10"],
+                                   ["good.toml: --set implicit.max_newton", 'needs time.integrator = "implicit"']),
+}
+
+# name -> (PETSc options after good.toml, substrings stderr must contain). An option nothing
+# reads is an error (src/main.cpp), also under the implicit solver's prefix with the explicit one.
+OPTION_CASES = {
+    "unknown_petsc_option": (["-implicit_snes_bogus", "1"], ["unknown option(s) -implicit_snes_bogus"]),
 }
 
 TIMEOUT_SECONDS = 120
@@ -88,8 +102,8 @@ def run_case(name, firn, args, expected, output=None):
         except subprocess.TimeoutExpired:
             return ["timed out after %d s: %s" % (TIMEOUT_SECONDS, " ".join(cmd))]
         problems = []
-        if proc.returncode == 0:
-            problems.append("exit status 0, expected a failure")
+        if proc.returncode != 1:
+            problems.append("exit status %d, expected 1 (bad input)" % proc.returncode)
         for part in expected:
             if part not in proc.stderr:
                 problems.append("stderr lacks %r" % part)
@@ -118,6 +132,8 @@ def main():
         for s in sets:
             args += ["--set", s]
         cases.append((name, args, expected, None))
+    for name, (options, expected) in OPTION_CASES.items():
+        cases.append((name, [good] + options, expected, None))
     missing = os.path.join(inputs, "no_such_scene.toml")
     cases.append(("missing_scene_file", [missing], [missing, "cannot read scene file"], None))
     # A valid scene, but the output directory cannot be created (/proc refuses new entries).
