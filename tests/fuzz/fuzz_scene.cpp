@@ -17,7 +17,7 @@
 // scene the target also checks what the rest of Firn relies on:
 //   - every body holds at least one particle (count_body_particles > 0), when counting is cheap;
 //   - Scene::text (what the output stores as scene.toml) parses again, without the overrides, to
-//     the same grid, materials, bodies and colliders.
+//     the same grid, integrator and [implicit] settings, materials, bodies and colliders.
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -100,6 +100,10 @@ void check_accepted(const firn::Scene& s, const std::string& file) {
       again.materials.size() != s.materials.size() || again.bodies.size() != s.bodies.size() ||
       again.colliders.size() != s.colliders.size())
     finding("Scene::text parses to a different scene (dim, cells, materials, bodies or colliders)");
+  if (again.time.integrator != s.time.integrator || again.implicit.tolerance != s.implicit.tolerance ||
+      again.implicit.max_newton != s.implicit.max_newton || again.implicit.max_retries != s.implicit.max_retries ||
+      again.implicit.preconditioner != s.implicit.preconditioner)
+    finding("Scene::text parses to a different integrator or [implicit] settings");
   for (std::size_t i = 0; i < s.bodies.size(); ++i)
     if (counts[i] != 0 && firn::count_body_particles(again, static_cast<int>(i)) != counts[i])
       finding("Scene::text gives body " + std::to_string(i) + " a different particle count");
