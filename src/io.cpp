@@ -556,9 +556,13 @@ int parse_frame_name(const std::string& name, const std::string& prefix, const s
   return digits == canonical ? frame : -1;
 }
 
-std::string diagnostics_header(int dim) {
-  return std::string("step,time,dt,particles,mass,momentum_x,momentum_y") + (dim == 3 ? ",momentum_z" : "") +
-         ",kinetic_energy,elastic_energy,gravitational_energy,max_speed,imbalance,wall_seconds";
+/// diagnostics.csv's header: the standard columns, then the extra ones.
+std::string diagnostics_header(int dim, const std::vector<std::string>& extra_columns) {
+  std::string header = std::string("step,time,dt,particles,mass,momentum_x,momentum_y") +
+                       (dim == 3 ? ",momentum_z" : "") +
+                       ",kinetic_energy,elastic_energy,gravitational_energy,max_speed,imbalance,wall_seconds";
+  for (const std::string& name : extra_columns) header += "," + name;
+  return header;
 }
 
 /// Reads the attribute `name` of `object`, which must hold `count` values, as `type`.
@@ -720,9 +724,10 @@ GridFrameInfo read_grid_frame(const std::string& path, int dim) {
   return frame;
 }
 
-/// diagnostics.csv kept up to last_step: its header (checked) and rows of steps <= last_step.
-/// A last line without its newline is a row cut short by the stop, and goes.
-std::string kept_diagnostics(const fs::path& csv, int dim, long last_step) {
+/// diagnostics.csv kept up to last_step: its header (checked, extra columns included) and rows of
+/// steps <= last_step. A last line without its newline is a row cut short by the stop, and goes.
+std::string kept_diagnostics(const fs::path& csv, int dim, const std::vector<std::string>& extra_columns,
+                             long last_step) {
   std::ifstream in(csv, std::ios::binary);
   if (!in) throw std::runtime_error(csv.string() + ": cannot open for reading: " + std::strerror(errno));
   std::ostringstream whole;
@@ -737,9 +742,12 @@ std::string kept_diagnostics(const fs::path& csv, int dim, long last_step) {
     const std::string row = text.substr(begin, end - begin);
     begin = end + 1;
     if (line == 1) {
-      if (row != diagnostics_header(dim)) {
+      if (row != diagnostics_header(dim, extra_columns)) {
+        std::string extra;  // " with the extra columns a, b"
+        for (const std::string& name : extra_columns)
+          extra += (extra.empty() ? " with the extra columns " : ", ") + name;
         throw std::runtime_error(csv.string() + ": line 1 is not the header of a " + std::to_string(dim) +
-                                 "-D run's diagnostics");
+                                 "-D run's diagnostics" + extra);
       }
     } else {
       char* rest = nullptr;
@@ -850,6 +858,18 @@ int checked_dim(int dim, const std::string& directory) {
   return dim;
 }
 
+/// The extra diagnostics columns, checked: a name must be a plain CSV field (not empty; no
+/// comma, quote or line break).
+std::vector<std::string> checked_extra_columns(std::vector<std::string> names, const std::string& directory) {
+  for (const std::string& name : names) {
+    if (name.empty() || name.find_first_of(",\"\r\n") != std::string::npos) {
+      throw std::invalid_argument(directory_context(directory) + ": diagnostics column name \"" + name +
+                                  "\" is not a plain CSV field (empty, or has a comma, quote or line break)");
+    }
+  }
+  return names;
+}
+
 /// A frame file, a left-over temporary of one, or an index (and its temporary): the files an
 /// Output owns in its directory. A frame file's number goes to `frame`, else -1.
 bool output_file(const std::string& name, int* frame) {
@@ -863,8 +883,9 @@ bool output_file(const std::string& name, int* frame) {
 
 }  // namespace
 
-Output::Output(MPI_Comm comm, std::string directory, int dim)
-    : comm_(comm), rank_(comm_rank(comm)), directory_(std::move(directory)), dim_(checked_dim(dim, directory_)) {
+Output::Output(MPI_Comm comm, std::string directory, int dim, std::vector<std::string> extra_columns)
+    : comm_(comm), rank_(comm_rank(comm)), directory_(std::move(directory)), dim_(checked_dim(dim, directory_)),
+      extra_columns_(checked_extra_columns(std::move(extra_columns), directory_)) {
   const std::string context = directory_context(directory_);
   run_on_root(comm_, context, [&] {
     std::error_code ec;
@@ -881,14 +902,16 @@ Output::Output(MPI_Comm comm, std::string directory, int dim)
     if (!diagnostics_) {
       throw std::runtime_error(csv.string() + ": cannot open for writing: " + std::strerror(errno));
     }
-    diagnostics_ << diagnostics_header(dim_) << '\n';
+    diagnostics_ << diagnostics_header(dim_, extra_columns_) << '\n';
     diagnostics_.flush();
     if (!diagnostics_) throw std::runtime_error(csv.string() + ": write failed");
   });
 }
 
-Output::Output(MPI_Comm comm, std::string directory, int dim, const Resume& resume)
-    : comm_(comm), rank_(comm_rank(comm)), directory_(std::move(directory)), dim_(checked_dim(dim, directory_)) {
+Output::Output(MPI_Comm comm, std::string directory, int dim, const Resume& resume,
+               std::vector<std::string> extra_columns)
+    : comm_(comm), rank_(comm_rank(comm)), directory_(std::move(directory)), dim_(checked_dim(dim, directory_)),
+      extra_columns_(checked_extra_columns(std::move(extra_columns), directory_)) {
   const std::string context = directory_context(directory_);
   if (resume.frames_kept < 0) {
     throw std::invalid_argument(context + ": cannot keep " + std::to_string(resume.frames_kept) + " frames");
@@ -1001,7 +1024,7 @@ void Output::resume_on_root(const Resume& resume) {
     check_step(path, grid_frames.back().attributes.step);
   }
   const fs::path csv = dir / "diagnostics.csv";
-  const std::string diagnostics = kept_diagnostics(csv, dim_, resume.last_step);
+  const std::string diagnostics = kept_diagnostics(csv, dim_, extra_columns_, resume.last_step);
 
   // 2. Drop what the stopped run wrote after the checkpoint, then rewrite the indexes and
   //    diagnostics.csv (each atomically) to hold just what stays.
@@ -1201,6 +1224,12 @@ void Output::write_grid_xdmf() {
 }
 
 void Output::append_diagnostics(const DiagnosticsRow& row) {
+  // Checked on every rank, so that a bad row fails everywhere alike.
+  if (row.extra.size() != extra_columns_.size()) {
+    throw std::invalid_argument((fs::path(directory_) / "diagnostics.csv").string() + ": a row with " +
+                                std::to_string(row.extra.size()) + " extra values, expected " +
+                                std::to_string(extra_columns_.size()) + " (one per extra column)");
+  }
   if (rank_ != 0) return;
   // %.17g round-trips every double exactly.
   char line[1024];
@@ -1208,10 +1237,15 @@ void Output::append_diagnostics(const DiagnosticsRow& row) {
                           row.time, row.dt, row.particles, row.mass, row.momentum[0],
                           row.momentum[1]);
   if (dim_ == 3) len += std::snprintf(line + len, sizeof line - len, ",%.17g", row.momentum[2]);
-  std::snprintf(line + len, sizeof line - len, ",%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n",
+  std::snprintf(line + len, sizeof line - len, ",%.17g,%.17g,%.17g,%.17g,%.17g,%.17g",
                 row.kinetic, row.elastic, row.gravitational, row.max_speed, row.imbalance,
                 row.wall_seconds);
-  diagnostics_ << line;
+  std::string text = line;
+  for (double value : row.extra) {
+    std::snprintf(line, sizeof line, ",%.17g", value);
+    text += line;
+  }
+  diagnostics_ << text << '\n';
   diagnostics_.flush();
   if (!diagnostics_) {
     throw std::runtime_error((fs::path(directory_) / "diagnostics.csv").string() +

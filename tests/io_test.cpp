@@ -234,6 +234,20 @@ std::string scratch(const std::string& name) {
 /// strtod, not std::stod: the latter throws on subnormals (ERANGE), which must round-trip.
 double parse_double(const std::string& text) { return std::strtod(text.c_str(), nullptr); }
 
+/// diagnostics.csv's header without extra columns.
+std::string standard_header(int dim) {
+  return std::string("step,time,dt,particles,mass,momentum_x,momentum_y") + (dim == 3 ? ",momentum_z" : "") +
+         ",kinetic_energy,elastic_energy,gravitational_energy,max_speed,imbalance,wall_seconds";
+}
+
+/// The cells of one CSV line.
+std::vector<std::string> cells_of(const std::string& line) {
+  std::vector<std::string> cells;
+  std::stringstream s(line);
+  for (std::string cell; std::getline(s, cell, ',');) cells.push_back(cell);
+  return cells;
+}
+
 firn::DiagnosticsRow diagnostics_row(int k) {
   firn::DiagnosticsRow row;
   row.step = frame_step(k);
@@ -297,16 +311,11 @@ TEST_P(WriteFrames, ReadBackEveryValue) {
   std::ifstream csv(fs::path(dir) / "diagnostics.csv");
   std::string header, line;
   std::getline(csv, header);
-  EXPECT_EQ(header, std::string("step,time,dt,particles,mass,momentum_x,momentum_y") +
-                        (dim == 3 ? ",momentum_z" : "") +
-                        ",kinetic_energy,elastic_energy,gravitational_energy,max_speed,"
-                        "imbalance,wall_seconds");
+  EXPECT_EQ(header, standard_header(dim));
   for (int k = 0; k < 2; ++k) {
     ASSERT_TRUE(std::getline(csv, line));
     const auto row = diagnostics_row(k);
-    std::vector<std::string> cells;
-    std::stringstream s(line);
-    for (std::string cell; std::getline(s, cell, ',');) cells.push_back(cell);
+    const std::vector<std::string> cells = cells_of(line);
     ASSERT_EQ(cells.size(), dim == 3 ? 14u : 13u) << line;
     EXPECT_EQ(std::stol(cells[0]), row.step);
     EXPECT_EQ(parse_double(cells[1]), row.time);
@@ -746,6 +755,135 @@ TEST(ResumeOutput, BadDirectoryOrFrameFailsOnEveryRankAndChangesNothing) {
   }
   EXPECT_NO_THROW(firn::Output(MPI_COMM_WORLD, dir, 2, firn::Output::Resume{2, frame_step(1)}));
   if (rank == 0) EXPECT_FALSE(fs::exists(fs::path(dir) / "particles_000002.h5"));
+}
+
+// ---------------------------------------------------------------------------------------
+// Extra diagnostics columns (the implicit integrator's newton_iterations, krylov_iterations,
+// retries): after the standard ones in the header and in every row.
+
+const std::vector<std::string> extra_names = {"newton_iterations", "krylov_iterations", "retries"};
+
+/// diagnostics_row(k) with extra values that depend on k (integers, a fraction, a subnormal).
+firn::DiagnosticsRow extra_row(int k) {
+  firn::DiagnosticsRow row = diagnostics_row(k);
+  row.extra = {double(3 + k), k == 1 ? 0.1 : 41.0, k == 2 ? 4.9e-324 : double(k)};
+  return row;
+}
+
+TEST(DiagnosticsExtraColumns, HeaderAndRowValues) {
+  const std::string dirs[2] = {scratch("extra_columns2d"), scratch("extra_columns3d")};
+  for (int dim : {2, 3}) {
+    firn::Output out(MPI_COMM_WORLD, dirs[dim - 2], dim, extra_names);
+    for (int k = 0; k < 3; ++k) out.append_diagnostics(extra_row(k));
+  }
+  MPI_Barrier(MPI_COMM_WORLD);
+  if (rank_of() != 0) return;
+  for (int dim : {2, 3}) {
+    const auto rows = lines_of(read_text(fs::path(dirs[dim - 2]) / "diagnostics.csv"));
+    ASSERT_EQ(rows.size(), 4u);
+    EXPECT_EQ(rows[0], standard_header(dim) + ",newton_iterations,krylov_iterations,retries");
+    const std::size_t standard = dim == 3 ? 14u : 13u;
+    for (std::size_t k = 0; k < 3; ++k) {
+      const auto cells = cells_of(rows[k + 1]);
+      ASSERT_EQ(cells.size(), standard + 3) << rows[k + 1];
+      const auto row = extra_row(int(k));
+      EXPECT_EQ(std::stol(cells[0]), row.step);
+      EXPECT_EQ(parse_double(cells[standard - 1]), row.wall_seconds);  // the standard columns stay as they were
+      for (std::size_t i = 0; i < 3; ++i) EXPECT_EQ(parse_double(cells[standard + i]), row.extra[i]) << rows[k + 1];
+    }
+    // Integers print as integers (and other values with 17 digits).
+    EXPECT_EQ(rows[1].substr(rows[1].size() - 7), ",3,41,0") << rows[1];
+    EXPECT_EQ(rows[2].substr(rows[2].size() - 24), ",4,0.10000000000000001,1") << rows[2];
+  }
+}
+
+TEST(DiagnosticsExtraColumns, WrongCountThrowsOnEveryRankAndWritesNothing) {
+  const std::string dir = scratch("extra_count");
+  {
+    firn::Output out(MPI_COMM_WORLD, dir, 2, extra_names);
+    firn::DiagnosticsRow row = diagnostics_row(0);
+    EXPECT_THROW(out.append_diagnostics(row), std::invalid_argument);  // none
+    row.extra = {1, 2};
+    EXPECT_THROW(out.append_diagnostics(row), std::invalid_argument);
+    row.extra = {1, 2, 3, 4};
+    try {
+      out.append_diagnostics(row);
+      ADD_FAILURE() << "no exception";
+    } catch (const std::invalid_argument& e) {
+      const std::string what = e.what();
+      EXPECT_NE(what.find("diagnostics.csv"), std::string::npos) << what;
+      EXPECT_NE(what.find("4 extra values, expected 3"), std::string::npos) << what;
+    }
+    out.append_diagnostics(extra_row(0));  // the Output still works
+  }
+  {
+    firn::Output plain(MPI_COMM_WORLD, scratch("extra_count_plain"), 2);
+    EXPECT_THROW(plain.append_diagnostics(extra_row(0)), std::invalid_argument);
+  }
+  MPI_Barrier(MPI_COMM_WORLD);
+  if (rank_of() != 0) return;
+  const auto rows = lines_of(read_text(fs::path(dir) / "diagnostics.csv"));
+  ASSERT_EQ(rows.size(), 2u);
+  EXPECT_EQ(cells_of(rows[1]).size(), 16u) << rows[1];
+}
+
+TEST(DiagnosticsExtraColumns, BadNamesThrowAndCreateNothing) {
+  const std::string dir = scratch("extra_names");
+  for (const std::string& bad : {std::string(), std::string("a,b"), std::string("a\"b"), std::string("a\nb")}) {
+    EXPECT_THROW(firn::Output(MPI_COMM_WORLD, dir, 2, {"retries", bad}), std::invalid_argument) << bad;
+    EXPECT_THROW(firn::Output(MPI_COMM_WORLD, dir, 2, firn::Output::Resume{0, 0}, {bad}), std::invalid_argument)
+        << bad;
+  }
+  MPI_Barrier(MPI_COMM_WORLD);
+  if (rank_of() == 0) EXPECT_FALSE(fs::exists(dir));
+}
+
+TEST(DiagnosticsExtraColumns, ResumeKeepsRowsAndChecksTheHeader) {
+  const int rank = rank_of();
+  const std::string dir = scratch("extra_resume"), ref = scratch("extra_resume_ref");
+  {
+    firn::Output out(MPI_COMM_WORLD, dir, 2, extra_names);
+    for (int k = 0; k < 3; ++k) out.append_diagnostics(extra_row(k));
+  }
+  std::string before;
+  if (rank == 0) before = read_text(fs::path(dir) / "diagnostics.csv");
+  // Without the extra columns, or with others, the header is not this run's: nothing changes.
+  expect_resume_fails(dir, 2, {0, frame_step(1)}, dir + "/diagnostics.csv", "line 1 is not the header");
+  try {
+    firn::Output out(MPI_COMM_WORLD, dir, 2, firn::Output::Resume{0, frame_step(1)}, {"newton_iterations"});
+    ADD_FAILURE() << "no exception";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("with the extra columns newton_iterations"), std::string::npos) << e.what();
+  }
+  // Nor does a run without them resume with them.
+  const std::string plain = scratch("extra_resume_plain");
+  { firn::Output out(MPI_COMM_WORLD, plain, 2); }
+  try {
+    firn::Output out(MPI_COMM_WORLD, plain, 2, firn::Output::Resume{0, 0}, extra_names);
+    ADD_FAILURE() << "no exception";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("with the extra columns newton_iterations, krylov_iterations, retries"),
+              std::string::npos)
+        << e.what();
+  }
+  if (rank == 0) EXPECT_EQ(read_text(fs::path(dir) / "diagnostics.csv"), before);
+  {
+    firn::Output out(MPI_COMM_WORLD, dir, 2, firn::Output::Resume{0, frame_step(1)}, extra_names);
+    out.append_diagnostics(extra_row(5));
+  }
+  {
+    firn::Output out(MPI_COMM_WORLD, ref, 2, extra_names);
+    for (int k : {0, 1, 5}) out.append_diagnostics(extra_row(k));
+  }
+  MPI_Barrier(MPI_COMM_WORLD);
+  if (rank != 0) return;
+  const std::string csv = read_text(fs::path(dir) / "diagnostics.csv");
+  EXPECT_EQ(csv, read_text(fs::path(ref) / "diagnostics.csv"));
+  const auto rows = lines_of(csv);
+  ASSERT_EQ(rows.size(), 4u);
+  EXPECT_EQ(rows[0], standard_header(2) + ",newton_iterations,krylov_iterations,retries");
+  const long steps[] = {frame_step(0), frame_step(1), frame_step(5)};
+  for (std::size_t r = 0; r < 3; ++r) EXPECT_EQ(std::stol(rows[r + 1]), steps[r]) << rows[r + 1];
 }
 
 TEST(Output, UncreatableDirectoryThrowsOnEveryRank) {

@@ -47,6 +47,9 @@ struct DiagnosticsRow {
   double max_speed = 0;
   double imbalance = 1;  // max / mean particles per rank
   double wall_seconds = 0;
+  /// The values of the Output's extra columns, in their order (e.g. the implicit integrator's
+  /// newton_iterations, krylov_iterations, retries); as many as it has.
+  std::vector<double> extra;
 };
 
 /// Throws std::runtime_error naming `directory` if it cannot be created/written, without
@@ -57,8 +60,11 @@ class Output {
  public:
   /// Collective. Creates `directory` if needed, removes an earlier run's particles_*.h5,
   /// particles.xmf, grid_*.h5 and grid.xmf (and their .tmp files) from it; rank 0 opens
-  /// diagnostics.csv (truncating).
-  Output(MPI_Comm comm, std::string directory, int dim);
+  /// diagnostics.csv (truncating) and writes its header: the standard columns, then
+  /// `extra_columns` (the same on every rank), whose values every row then carries in
+  /// DiagnosticsRow::extra. Throws std::invalid_argument, creating nothing, for an extra column
+  /// name that is empty or holds a comma, quote or line break.
+  Output(MPI_Comm comm, std::string directory, int dim, std::vector<std::string> extra_columns = {});
 
   /// What a resumed Output keeps of an earlier run (e.g. one restarted from a checkpoint
   /// taken after frame frames_kept - 1, at step last_step).
@@ -77,14 +83,17 @@ class Output {
   ///    which frame files record; a grid's nodes, origin and spacing), and particles.xmf and
   ///    grid.xmf are rewritten to list just those frames (removed if there are none); the
   ///    next write_particles or write_grid adds its frame to them;
-  ///  - diagnostics.csv keeps its header and its rows of steps <= last_step (a last row cut
+  ///  - diagnostics.csv keeps its header, which must be the one the fresh constructor writes
+  ///    with the same `extra_columns`, and its rows of steps <= last_step (a last row cut
   ///    short by the stop goes too), and append_diagnostics adds rows after them.
   /// Rank 0 reads the files and the frame lists are broadcast, so every rank holds the same
   /// state. Nothing is changed unless all of it can be read: a missing directory, a missing,
   /// unreadable or inconsistent kept frame (other dim, step after last_step, ...) or a
   /// diagnostics.csv with another header or an unreadable row throws std::runtime_error
-  /// naming the file, on every rank. Throws std::invalid_argument for frames_kept < 0.
-  Output(MPI_Comm comm, std::string directory, int dim, const Resume& resume);
+  /// naming the file, on every rank. Throws std::invalid_argument for frames_kept < 0 and for
+  /// extra column names as the fresh constructor does.
+  Output(MPI_Comm comm, std::string directory, int dim, const Resume& resume,
+         std::vector<std::string> extra_columns = {});
   ~Output();
   Output(const Output&) = delete;
   Output& operator=(const Output&) = delete;
@@ -105,7 +114,9 @@ class Output {
   /// atomically.
   void write_text(const std::string& name, const std::string& text);
 
-  /// Rank 0 appends a row to diagnostics.csv and flushes it; other ranks do nothing.
+  /// Rank 0 appends a row to diagnostics.csv and flushes it; other ranks do nothing. Every
+  /// rank throws std::invalid_argument, writing nothing, unless row.extra has one value per
+  /// extra column.
   void append_diagnostics(const DiagnosticsRow& row);
 
   const std::string& directory() const { return directory_; }
@@ -138,6 +149,7 @@ class Output {
   std::vector<Frame> frames_;
   std::vector<GridFrame> grid_frames_;
   std::vector<ParticleField> last_fields_;  // names/shapes/types for the XDMF attributes
+  std::vector<std::string> extra_columns_;  // diagnostics.csv's columns after the standard ones
   std::ofstream diagnostics_;
 };
 
