@@ -173,6 +173,12 @@ void ImplicitProblem<dim>::project(double* u) const {
 }
 
 template <int dim>
+void ImplicitProblem<dim>::project(::Vec u) const {
+  WriteArray x(u);
+  project(x.a);
+}
+
+template <int dim>
 void ImplicitProblem<dim>::initial_guess(::Vec v) const {
   const StepInputs<dim>& in = *in_;
   const double drag = 1.0 / (1.0 + in.damping * dt_);

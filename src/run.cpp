@@ -49,7 +49,7 @@ int run_dim(MPI_Comm comm, const Scene& scene, const RunOptions& options) {
   }
   std::unique_ptr<Output> out;
   if (scene.output.enabled) {
-    out = std::make_unique<Output>(comm, scene.output.directory, dim);
+    out = std::make_unique<Output>(comm, scene.output.directory, dim, sim.diagnostics_columns());
     out->write_text("scene.toml", scene.text);  // exactly what ran, --set overrides included
   }
   sim.run(out.get());

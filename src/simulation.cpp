@@ -221,11 +221,17 @@ void Simulation<dim>::run(Output* out) {
   const OutputSpec& O = scene_.output;
   const double eps = 1e-12 * T.end;
   const double interval = O.interval > 0 ? O.interval : T.end;
+  // A diagnostics.csv row, with the integrator's columns (the implicit solver's iterations).
+  auto append_row = [&](double dt) {
+    DiagnosticsRow row = diagnostics_row(dt);
+    row.extra = integrator_->take_diagnostics();
+    out->append_diagnostics(row);
+  };
   auto diagnostics_due = [&] { return out && O.diagnostics_interval > 0 && state_.step % O.diagnostics_interval == 0; };
   if (state_.step == 0 && state_.frame == 0) {  // a fresh run: frame 0 is the initial state
     if (out) {
       write_frame(*out);
-      out->append_diagnostics(diagnostics_row(0.0));
+      append_row(0.0);
     }
     state_.frame_written = true;
   }
@@ -238,7 +244,7 @@ void Simulation<dim>::run(Output* out) {
     progress_wanted_ = rank_ == 0 && std::chrono::duration<double>(Clock::now() - last_progress).count() >= O.progress_seconds;
     step(dt);
     dt = state_.dt;  // the step taken (the implicit update may have halved it)
-    if (diagnostics_due()) out->append_diagnostics(diagnostics_row(dt));
+    if (diagnostics_due()) append_row(dt);
     if (state_.time >= state_.next_output - eps) {
       if (out) write_frame(*out);
       state_.frame_written = true;
@@ -247,7 +253,7 @@ void Simulation<dim>::run(Output* out) {
     if (stop_requested_) {
       // Asked to stop (every rank knows, from the step's reduction): save what we have.
       if (out && !state_.frame_written) write_frame(*out);
-      if (out && O.diagnostics_interval > 0 && !diagnostics_due()) out->append_diagnostics(diagnostics_row(dt));
+      if (out && O.diagnostics_interval > 0 && !diagnostics_due()) append_row(dt);
       char text[160];
       std::snprintf(text, sizeof text, "stopped by a signal at step %ld, time %.9g s of %.9g s; the last frame is %d",
                     state_.step, state_.time, T.end, state_.frame - 1);
@@ -259,7 +265,7 @@ void Simulation<dim>::run(Output* out) {
     }
   }
   if (out && !state_.frame_written) write_frame(*out);
-  if (out && O.diagnostics_interval > 0 && !diagnostics_due()) out->append_diagnostics(diagnostics_row(state_.dt));
+  if (out && O.diagnostics_interval > 0 && !diagnostics_due()) append_row(state_.dt);
 }
 
 template class Simulation<2>;

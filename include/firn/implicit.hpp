@@ -70,6 +70,8 @@ class ImplicitProblem {
   /// z = B^-1 r with B the per-node dim x dim blocks of the projected Hessian (block Jacobi),
   /// or of the mass alone (implicit.preconditioner = "mass").
   void precondition(::Vec r, ::Vec z) const;
+  /// u with its constrained components zeroed: a feasible direction.
+  void project(::Vec u) const;
   /// The diagonal of the blocks (for -implicit_pc_type jacobi).
   void diagonal(::Vec d) const;
   /// The stopping test's scale: sum_i m_i (|v*_i| + dt |g| + 1e-3 dx / dt), kg m/s.

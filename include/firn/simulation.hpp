@@ -47,6 +47,8 @@ class Simulation {
   /// Collective reductions and output.
   Totals totals() const;
   DiagnosticsRow diagnostics_row(double dt) const;
+  /// The integrator's extra diagnostics.csv columns (Output's extra_columns).
+  std::vector<std::string> diagnostics_columns() const { return integrator_->diagnostics_columns(); }
   /// Writes the current state as the next frame (state().frame) and counts it.
   void write_frame(Output& out);
 
