@@ -12,7 +12,42 @@ namespace {
 
 using Kernel = SolverKernel;
 
-/// Call f(p, model, box) for every particle, dispatched once per scheme and material run.
+/// A particle's stencil for the scheme: its nodes with their weight gradients q_ip (visit), and
+/// the gradient of a grid field (gradient).
+template <int dim, Transfer scheme>
+struct Stencil {
+  const Box<dim, Kernel>& box;
+  const LocalLayout<dim>& L;
+  double inv_dx;
+
+  template <class F>
+  FIRN_INLINE void visit(F&& f) const {
+    for_each_gradient_weight<dim, Kernel, scheme>(box, L, inv_dx, f);
+  }
+  /// grad u_p = sum_i u_i q_ip^T from slots 1..dim of the ghosted array. MLS: the fast SIMD
+  /// gather of G2P (its affine B, times D^-1 dx); otherwise plain arrays (GCC called Eigen's
+  /// outer-product update out of line: a third of the Hessian action's time).
+  FIRN_INLINE Mat<dim> gradient(const double* local) const {
+    Mat<dim> G;
+    if constexpr (scheme == Transfer::mls) {
+      Vec<dim> v;
+      gather_mls<dim, Kernel>(box, L, local, v, G);
+      G *= Kernel::inertia_inv * inv_dx;
+    } else {
+      double g[dim][dim] = {};
+      visit([&](std::ptrdiff_t offset, const Vec<dim>& q) {
+        const double* u = local + offset + 1;
+        for (int i = 0; i < dim; ++i)
+          for (int j = 0; j < dim; ++j) g[i][j] += u[i] * q[j];
+      });
+      for (int i = 0; i < dim; ++i)
+        for (int j = 0; j < dim; ++j) G(i, j) = g[i][j];
+    }
+    return G;
+  }
+};
+
+/// Call f(p, model, stencil) for every particle, dispatched once per scheme and material run.
 template <int dim, class F>
 void for_each_particle(const ParticleLoop<dim>& loop, F&& f) {
   const LocalLayout<dim> L(loop.grid);
@@ -21,7 +56,7 @@ void for_each_particle(const ParticleLoop<dim>& loop, F&& f) {
     for_each_material_run(loop.particles, loop.materials, [&](std::size_t b, std::size_t e, const auto& model) {
       for (std::size_t p = b; p < e; ++p) {
         const Box<dim, Kernel> box(&loop.particles.x[dim * p], loop.grid, L);
-        f(p, model, [&](auto&& visit) { for_each_gradient_weight<dim, Kernel, scheme>(box, L, loop.grid.inv_dx(), visit); });
+        f(p, model, Stencil<dim, scheme>{box, L, loop.grid.inv_dx()});
       }
     });
   };
@@ -31,17 +66,6 @@ void for_each_particle(const ParticleLoop<dim>& loop, F&& f) {
     case Transfer::pic: return run(std::integral_constant<Transfer, Transfer::pic>{});
     case Transfer::flip: return run(std::integral_constant<Transfer, Transfer::flip>{});
   }
-}
-
-/// grad u_p = sum_i u_i q_ip^T from slots 1..dim of the ghosted array.
-template <int dim, class Stencil>
-Mat<dim> gather_gradient(const double* local, Stencil&& stencil) {
-  Mat<dim> G = Mat<dim>::Zero();
-  stencil([&](std::ptrdiff_t offset, const Vec<dim>& q) {
-    const Eigen::Map<const Vec<dim>> u(local + offset + 1);
-    G.noalias() += u * q.transpose();
-  });
-  return G;
 }
 
 template <int dim>
@@ -59,7 +83,7 @@ double strain_energy(const ParticleLoop<dim>& loop, const double* local, double*
   for_each_particle(loop, [&](std::size_t p, const auto& model, auto&& stencil) {
     using Model = std::decay_t<decltype(model)>;
     const Mat<dim> Fn = deformation(P, p);
-    const Mat<dim> F = Fn + loop.dt * gather_gradient<dim>(local, stencil) * Fn;
+    const Mat<dim> F = Fn + loop.dt * stencil.gradient(local) * Fn;
     if (!Model::allows_inversion && !(F.determinant() > 0)) {
       inverted = true;
       if (stress) Eigen::Map<Mat<dim>>(stress + dim * dim * p).setZero();
@@ -79,7 +103,7 @@ void linearize(const ParticleLoop<dim>& loop, const double* local, bool project_
   const Particles<dim>& P = loop.particles;
   for_each_particle(loop, [&](std::size_t p, const auto& model, auto&& stencil) {
     const Mat<dim> Fn = deformation(P, p);
-    const Mat<dim> F = Fn + loop.dt * gather_gradient<dim>(local, stencil) * Fn;
+    const Mat<dim> F = Fn + loop.dt * stencil.gradient(local) * Fn;
     const PrincipalTangent<dim> t = principal_tangent(model, F, P.model_state(p), project_psd);
     Eigen::Map<Eigen::Matrix<double, nm, nm>> T(tangents + nm * nm * p);
     for (int l = 0; l < dim; ++l)
@@ -97,10 +121,13 @@ template <int dim>
 void tangent_stress(const ParticleLoop<dim>& loop, const double* local, const double* tangents, double* stress) {
   constexpr int nm = dim * dim;
   for_each_particle(loop, [&](std::size_t p, const auto&, auto&& stencil) {
-    const Mat<dim> G = gather_gradient<dim>(local, stencil);
-    const Eigen::Map<const Eigen::Matrix<double, nm, nm>> T(tangents + nm * nm * p);
-    Eigen::Map<Eigen::Matrix<double, nm, 1>>(stress + nm * p).noalias() =
-        T * Eigen::Map<const Eigen::Matrix<double, nm, 1>>(G.data());
+    const Mat<dim> G = stencil.gradient(local);
+    // vec(S) = T vec(G), written out (Eigen's product of a mapped 9x9 was a GEMV call).
+    const double* T = tangents + nm * nm * p;
+    double S[nm] = {};
+    for (int c = 0; c < nm; ++c)
+      for (int r = 0; r < nm; ++r) S[r] += T[r + nm * c] * G.data()[c];
+    for (int r = 0; r < nm; ++r) stress[nm * p + r] = S[r];
   });
 }
 
@@ -111,7 +138,7 @@ void scatter_stiffness_blocks(const ParticleLoop<dim>& loop, const double* tange
   for_each_particle(loop, [&](std::size_t p, const auto&, auto&& stencil) {
     const Eigen::Map<const Eigen::Matrix<double, nm, nm>> T(tangents + nm * nm * p);
     const double s = factor * loop.particles.volume0[p];
-    stencil([&](std::ptrdiff_t offset, const Vec<dim>& q) {
+    stencil.visit([&](std::ptrdiff_t offset, const Vec<dim>& q) {
       double* K = blocks + (offset / dof) * nm;
       // K[a][b] = sum_j q_j sum_l T(a + dim j, b + dim l) q_l
       for (int b = 0; b < dim; ++b) {
