@@ -3,7 +3,11 @@
 
 #include <cmath>
 #include <cstdio>
+#include <map>
+#include <string>
+#include <vector>
 
+#include "firn/check.hpp"
 #include "test_support.hpp"
 
 using namespace firn;
@@ -213,9 +217,17 @@ directory = "unused"
 }
 
 // Axial vibration of an elastic bar fixed at one end (nu = 0, so it is a 1-D bar): the first
-// mode has period T = 4 L / c with c = sqrt(E / rho).
-TEST(Physics, VibratingBarPeriod) {
-  const double L = 1.0, E = 1e5, rho = 1000, c = std::sqrt(E / rho), T = 4 * L / c;
+// mode has period T = 4 L / c with c = sqrt(E / rho). Returns the measured period and the
+// bar's momentum amplitude at each half period (its extremes), for Young's modulus E, a fixed
+// step dt and the integrator.
+struct BarVibration {
+  double period, exact;
+  std::vector<double> amplitudes;
+  std::map<std::uint64_t, test::State> last;  // the particles at the end (on rank 0)
+};
+/// Runs for 2.6 periods, or until `end` if it is given.
+BarVibration vibrating_bar(double E, double dt, const std::string& integrator, double end = 0) {
+  const double L = 1.0, rho = 1000, c = std::sqrt(E / rho), T = 4 * L / c;
   const Scene scene = test::scene_from(R"(
 [domain]
 dim = 2
@@ -241,34 +253,104 @@ upper = [1.0, 0.1]
 particles_per_cell = 4
 [output]
 directory = "unused"
-)");
+)",
+                                       {"materials.bar.youngs_modulus=" + std::to_string(E),
+                                        "time.dt=" + std::to_string(dt), "time.integrator=\"" + integrator + "\""});
   Simulation<2> sim(PETSC_COMM_WORLD, scene);
   auto& P = sim.particles();
   const double v0 = 0.01 * c;  // small amplitude: strain ~ 1e-3, linear regime
   for (std::size_t p = 0; p < P.size(); ++p) P.v[2 * p] = v0 * std::sin(M_PI * P.x[2 * p] / (2 * L));
-  // The bar's momentum goes as cos(2 pi t / T): find its zero crossings.
+  // The bar's momentum goes as cos(2 pi t / T): find its zero crossings, and its extremes
+  // between them.
   std::vector<double> crossings;
-  double prev = sim.totals().momentum[0], t_prev = 0;
-  while (sim.time() < 2.6 * T) {
-    sim.step(4e-4);
+  BarVibration out{0, T, {}, {}};
+  double prev = sim.totals().momentum[0], t_prev = 0, extreme = std::abs(prev);
+  const double t_end = end > 0 ? end : 2.6 * T;
+  while (sim.time() < t_end - 1e-9) {
+    sim.step(dt);
     const double mom = sim.totals().momentum[0];
-    if ((prev > 0) != (mom > 0)) crossings.push_back(t_prev + (sim.time() - t_prev) * prev / (prev - mom));
+    extreme = std::max(extreme, std::abs(mom));
+    if ((prev > 0) != (mom > 0)) {
+      crossings.push_back(t_prev + (sim.time() - t_prev) * prev / (prev - mom));
+      out.amplitudes.push_back(extreme);
+      extreme = 0;
+    }
     prev = mom;
     t_prev = sim.time();
   }
-  ASSERT_GE(crossings.size(), 4u);
+  out.last = test::gather_by_id(sim, PETSC_COMM_WORLD);
+  if (crossings.size() < 4) return out;
   // Crossings at T/4, 3T/4, 5T/4, ...: the period is twice their mean spacing.
-  const double period = 2 * (crossings.back() - crossings.front()) / (crossings.size() - 1);
-  if (world_rank() == 0) std::printf("bar: period %.5f s, exact 4L/c = %.5f s (%.2f %%)\n", period, T, 100 * (period / T - 1));
-  EXPECT_NEAR(period, T, 0.02 * T);
+  out.period = 2 * (crossings.back() - crossings.front()) / (crossings.size() - 1);
+  return out;
 }
 
-// A block sliding down an inclined frictional plane (a `plane` collider, `separate`, Coulomb mu):
-// from rest, its centre of mass moves along the slope as s(t) = 1/2 g (sin theta - mu cos theta) t^2.
-// Bodies are axis-aligned, so the block is a parallelogram built from one-lattice-column boxes,
-// each starting half a particle spacing above the plane (it settles by less than that: a
-// negligible along-slope shift). Its sliding law does not depend on its shape (it does not tip).
-TEST(Physics, BlockSlidesDownInclinedFrictionalPlane) {
+TEST(Physics, VibratingBarPeriod) {
+  const BarVibration bar = vibrating_bar(1e5, 4e-4, "explicit");
+  const double T = bar.exact;
+  if (world_rank() == 0)
+    std::printf("bar: period %.5f s, exact 4L/c = %.5f s (%.2f %%)\n", bar.period, T, 100 * (bar.period / T - 1));
+  EXPECT_NEAR(bar.period, T, 0.02 * T);
+}
+
+// The stiff bar (E = 1e7 Pa, c = 100 m/s) at 20x the explicit stable step (the explicit CFL
+// step is cfl dx / c = 0.4 x 0.02 / 100 = 8e-5 s; here 1.6e-3 s, 25 steps per period). Backward
+// Euler lengthens the period by about (omega dt) / atan(omega dt) - 1 = 2 % and damps each
+// period by |1 + i omega dt|^-25 = 0.47 (in the momentum amplitude) for the first mode: the
+// period must be within 5 % of 4 L / c; the decay is printed and must be between those of
+// backward Euler for this mode and for twice the step (a loose check that it is backward Euler's).
+TEST(Physics, ImplicitStiffBarAt20xExplicitStep) {
+  const double dt = 20 * 0.4 * 0.02 / 100;
+  const BarVibration bar = vibrating_bar(1e7, dt, "implicit");
+  const double T = bar.exact, omega = 2 * M_PI / T;
+  ASSERT_GE(bar.amplitudes.size(), 4u);
+  // The amplitude ratio over one period (two half periods), from the second half period on.
+  const double decay = bar.amplitudes[3] / bar.amplitudes[1];
+  const double per_step = 1 / std::sqrt(1 + omega * omega * dt * dt), steps = T / dt;
+  const double be = std::pow(per_step, steps), be2 = std::pow(1 / std::sqrt(1 + 4 * omega * omega * dt * dt), steps / 2);
+  if (world_rank() == 0)
+    std::printf("implicit stiff bar: dt %.2e s, period %.5f s, exact %.5f s (%.2f %%), amplitude per period %.3f "
+                "(backward Euler, first mode: %.3f; at 2 dt: %.3f)\n",
+                dt, bar.period, T, 100 * (bar.period / T - 1), decay, be, be2);
+  EXPECT_NEAR(bar.period, T, 0.05 * T);
+  EXPECT_LT(decay, 1.0);
+  EXPECT_GT(decay, be2);
+}
+
+// The same bar and step with the explicit update: unstable (c dt / dx = 8), it must stop.
+TEST(Physics, ExplicitStiffBarAt20xExplicitStepStops) {
+  EXPECT_THROW(vibrating_bar(1e7, 20 * 0.4 * 0.02 / 100, "explicit"), StepFailure);
+}
+
+// Backward Euler and symplectic Euler are both first order: at the explicit stable step and at
+// half and a quarter of it, the two runs of the soft bar (E = 1e5 Pa, c = 10 m/s, its first
+// mode) differ by O(dt), so halving dt about halves the difference of their particle positions
+// after 0.1 s (a quarter period).
+TEST(Physics, ImplicitAndExplicitAgreeToFirstOrderInDt) {
+  auto difference = [](double dt) {
+    const BarVibration a = vibrating_bar(1e5, dt, "explicit", 0.1), b = vibrating_bar(1e5, dt, "implicit", 0.1);
+    double worst = 0;
+    for (const auto& [id, x] : a.last) worst = std::max(worst, std::hypot(x[0] - b.last.at(id)[0], x[1] - b.last.at(id)[1]));
+    double all = 0;
+    MPI_Allreduce(&worst, &all, 1, MPI_DOUBLE, MPI_MAX, PETSC_COMM_WORLD);  // (rank 0 has the particles)
+    return all;
+  };
+  const double dt = 0.4 * 0.02 / 10;  // the explicit CFL step
+  const double d1 = difference(dt), d2 = difference(dt / 2), d4 = difference(dt / 4);
+  if (world_rank() == 0)
+    std::printf("implicit vs explicit, bar at t = 0.1 s: max position difference %.3e m at dt %.1e s, %.3e m at "
+                "dt / 2, %.3e at dt / 4 (ratios %.2f, %.2f)\n", d1, dt, d2, d4, d1 / d2, d2 / d4);
+  EXPECT_GT(d4, 0.0);
+  for (double ratio : {d1 / d2, d2 / d4}) {  // first order: 2
+    EXPECT_GT(ratio, 1.6);
+    EXPECT_LT(ratio, 2.6);
+  }
+}
+
+struct Slide {
+  double s, exact, worst, settling, dx;
+};
+Slide slide_down_incline(const std::vector<std::string>& overrides) {
   const double theta = M_PI / 6, mu = 0.2, g = 9.81;
   const double dx = 0.01, spacing = dx / 2;  // particles_per_cell = 4: 2 per axis
   const double y0 = 0.6;                      // the plane y = y0 - tan(theta) x
@@ -315,7 +397,7 @@ directory = "unused"
                   xc - 0.1 * spacing, lo, xc + 0.1 * spacing, hi);
     toml += buf;
   }
-  const Scene scene = test::scene_from(toml);
+  const Scene scene = test::scene_from(toml, overrides);
   Simulation<2> sim(PETSC_COMM_WORLD, scene);
   const auto& P = sim.particles();
   // Centre of mass along the slope (down, s_hat) and normal to it (n_hat).
@@ -349,12 +431,31 @@ directory = "unused"
                 "%.2f %%, normal settling %.2e m\n",
                 size_t(count), T, s - s0, exact, 100 * ((s - s0) / exact - 1), 100 * worst,
                 n - n0);
-  // Tolerance 2 % (the issue's): grid contact is smeared over about a cell (the block settles by
-  // ~0.4 mm, part of a cell, and only the nodes below the plane carry the friction), and it
-  // takes a few steps to reach steady sliding. Measured (dx = 1 cm, 196 particles, 1 and 2
-  // ranks): 0.13 % at t = 0.35 s, at most 0.41 % for t >= 0.1 s. With mu = 0.4 (closer to
-  // tan theta) it is 1.3 % at the end, 4.4 % at t = 0.1 s: the start-up matters more there.
-  EXPECT_NEAR(s - s0, exact, 0.02 * exact);
-  EXPECT_LT(worst, 0.02);
-  EXPECT_LT(std::abs(n - n0), dx);  // it rests on the plane: neither sinks through nor lifts off
+  return {s - s0, exact, worst, n - n0, dx};
+}
+
+// Tolerance 2 % (the issue's): grid contact is smeared over about a cell (the block settles by
+// ~0.4 mm, part of a cell, and only the nodes below the plane carry the friction), and it
+// takes a few steps to reach steady sliding. Measured (dx = 1 cm, 196 particles, 1 and 2
+// ranks): 0.13 % at t = 0.35 s, at most 0.41 % for t >= 0.1 s. With mu = 0.4 (closer to
+// tan theta) it is 1.3 % at the end, 4.4 % at t = 0.1 s: the start-up matters more there.
+void expect_slides_as_coulomb(const Slide& r, bool early_times = true) {
+  EXPECT_NEAR(r.s, r.exact, 0.02 * r.exact);
+  if (early_times) EXPECT_LT(r.worst, 0.02);
+  EXPECT_LT(std::abs(r.settling), r.dx);  // it rests on the plane: neither sinks through nor lifts off
+}
+
+TEST(Physics, BlockSlidesDownInclinedFrictionalPlane) { expect_slides_as_coulomb(slide_down_incline({})); }
+
+// The same, implicit at 10x the explicit CFL step (cfl dx / c_p with the P-wave speed
+// c_p = sqrt((lambda + 2 mu) / rho) = 36.7 m/s for E = 1e6 Pa, nu = 0.3: 1.09e-4 s), friction
+// applied after the solve from the normal impulse of the contact constraint. The issue's
+// tolerance, 2 % of 1/2 a t^2, at the end (t = 0.35 s). The block leads the exact law by an
+// O(dt) velocity (about 2 a dt): measured 1.37 % at t = 0.35 s (4.6 % at t = 0.1 s, where s is
+// small), 0.51 % at 5x and 0.13 % at 1x the explicit step, the explicit run's figure.
+TEST(Physics, ImplicitBlockSlidesDownInclinedFrictionalPlaneAt10xStep) {
+  const double E = 1e6, nu = 0.3, rho = 1000;
+  const double lambda = E * nu / ((1 + nu) * (1 - 2 * nu)), mu = E / (2 * (1 + nu));
+  const double dt = 10 * 0.4 * 0.01 / std::sqrt((lambda + 2 * mu) / rho);
+  expect_slides_as_coulomb(slide_down_incline({"time.integrator=\"implicit\"", "time.dt=" + std::to_string(dt)}), false);
 }
