@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <functional>
+#include <map>
 
 #include "firn/implicit.hpp"
 #include "firn/check_petsc.hpp"
@@ -173,5 +174,203 @@ TEST(ImplicitTaylor, DruckerPrager) { taylor_test("drucker_prager", {}); }
 TEST(ImplicitTaylor, Fluid) { taylor_test("fluid", {"materials.m.bulk_modulus=1e5"}); }
 TEST(ImplicitTaylor, NeoHookeanAPIC) { taylor_test("neo_hookean", {}, Transfer::apic); }
 TEST(ImplicitTaylor, NeoHookeanPIC) { taylor_test("neo_hookean", {}, Transfer::pic); }
+
+}  // namespace
+
+namespace {
+
+// --- Whole steps --------------------------------------------------------------------------------
+
+/// A jelly block thrown at the sticky floor and the slip wall x_lower, through a slip disk.
+const char* thrown_2d = R"(
+[domain]
+dim = 2
+lower = [0.0, 0.0]
+upper = [0.6, 0.4]
+cell_size = 0.02
+boundary = "slip"
+[domain.faces.y_lower]
+boundary = "sticky"
+[time]
+end = 1.0
+dt = 2e-3
+integrator = "implicit"
+[physics]
+gravity = [0.0, -9.81]
+[materials.m]
+model = "neo_hookean"
+youngs_modulus = 1e6
+[[bodies]]
+material = "m"
+shape = "box"
+lower = [0.05, 0.03]
+upper = [0.25, 0.15]
+particles_per_cell = 4
+velocity = [-1.0, -1.5]
+[[colliders]]
+shape = "sphere"
+center = [0.4, 0.0]
+radius = 0.1
+boundary = "slip"
+[output]
+directory = "unused"
+)";
+
+// 1 rank against 2, 3 and 4: the same Newton and Krylov iterations per step within +-1, and
+// particles within 10x the solver's tolerance (velocities: 10 x tolerance x the velocity scale
+// of the stopping test; positions: that, times the time run; F: that over dx).
+TEST(ImplicitDecomposition, SameAsOneRank) {
+  const int steps = 40;
+  const Scene scene = test::scene_from(thrown_2d);
+  std::vector<std::vector<double>> serial_iterations;
+  std::map<std::uint64_t, test::State> serial;
+  MPI_Comm self;
+  MPI_Comm_split(PETSC_COMM_WORLD, test::world_rank() == 0 ? 0 : MPI_UNDEFINED, 0, &self);
+  if (test::world_rank() == 0) {
+    Simulation<2> one(self, scene);
+    for (int s = 0; s < steps; ++s) {
+      one.step(2e-3);
+      serial_iterations.push_back(one.integrator().take_diagnostics());
+    }
+    serial = test::gather_by_id(one, self);
+    MPI_Comm_free(&self);
+  }
+  Simulation<2> all(PETSC_COMM_WORLD, scene);
+  std::vector<std::vector<double>> iterations;
+  for (int s = 0; s < steps; ++s) {
+    all.step(2e-3);
+    iterations.push_back(all.integrator().take_diagnostics());
+  }
+  const double max_speed = all.state().max_speed;
+  const std::map<std::uint64_t, test::State> parallel = test::gather_by_id(all, PETSC_COMM_WORLD);
+  if (test::world_rank() != 0) return;
+  double newton = 0, krylov = 0;
+  for (int s = 0; s < steps; ++s) {
+    ASSERT_EQ(iterations[s].size(), 3u);
+    EXPECT_NEAR(iterations[s][0], serial_iterations[s][0], 1.0) << "Newton iterations, step " << s + 1;
+    EXPECT_NEAR(iterations[s][1], serial_iterations[s][1], 1.0) << "Krylov iterations, step " << s + 1;
+    EXPECT_EQ(iterations[s][2], 0.0) << "retries, step " << s + 1;
+    newton += serial_iterations[s][0];
+    krylov += serial_iterations[s][1];
+  }
+  const double dt = 2e-3, dx = 0.02, tol = scene.implicit.tolerance;
+  const double v_scale = max_speed + dt * 9.81 + 1e-3 * dx / dt, t = steps * dt;
+  const double dv = 10 * tol * v_scale, dxp = dv * t, dF = dv * t / dx;
+  ASSERT_EQ(serial.size(), parallel.size());
+  double worst[3] = {0, 0, 0};
+  for (auto s = serial.cbegin(), p = parallel.cbegin(); s != serial.cend(); ++s, ++p) {
+    ASSERT_EQ(s->first, p->first);
+    for (int k = 0; k < 2; ++k) worst[0] = std::max(worst[0], std::abs(s->second[k] - p->second[k]));
+    for (int k = 2; k < 4; ++k) worst[1] = std::max(worst[1], std::abs(s->second[k] - p->second[k]));
+    for (int k = 4; k < 8; ++k) worst[2] = std::max(worst[2], std::abs(s->second[k] - p->second[k]));
+  }
+  int size = 1;
+  MPI_Comm_size(PETSC_COMM_WORLD, &size);
+  std::printf("implicit on %d ranks: %.1f Newton, %.1f Krylov iterations per step (1 rank); largest differences "
+              "from 1 rank: x %.1e m (allowed %.1e), v %.1e m/s (%.1e), F %.1e (%.1e)\n",
+              size, newton / steps, krylov / steps, worst[0], dxp, worst[1], dv, worst[2], dF);
+  EXPECT_LE(worst[0], dxp);
+  EXPECT_LE(worst[1], dv);
+  EXPECT_LE(worst[2], dF);
+  EXPECT_GT(newton, steps);  // the contacts and the stress make Newton work
+}
+
+/// Total energy (kinetic + elastic; no gravity) of an elastic block spinning and squeezed in
+/// the middle of the domain, step after step.
+std::vector<double> energies(const std::string& model, Transfer scheme, double E, int steps, double dt) {
+  const Scene scene = test::scene_from(thrown_2d, {"physics.gravity=[0.0, 0.0]", "materials.m.model=\"" + model + "\"",
+                                                   "materials.m.youngs_modulus=" + std::to_string(E),
+                                                   std::string("physics.transfer=\"") + to_string(scheme) + "\"",
+                                                   "time.dt=" + std::to_string(dt), "bodies.0.lower=[0.2, 0.12]",
+                                                   "bodies.0.upper=[0.4, 0.28]", "bodies.0.velocity=[0.0, 0.0]"});
+  Simulation<2> sim(PETSC_COMM_WORLD, scene);
+  auto& P = sim.particles();
+  for (std::size_t p = 0; p < P.size(); ++p) {  // spin (2 rad/s) and squeeze (1/s) about the centre
+    const double x = P.x[2 * p] - 0.3, y = P.x[2 * p + 1] - 0.2;
+    P.v[2 * p] = -2 * y - 1 * x;
+    P.v[2 * p + 1] = 2 * x - 1 * y;
+  }
+  std::vector<double> e;
+  for (int s = 0; s <= steps; ++s) {
+    if (s > 0) sim.step(dt);
+    const Totals t = sim.totals();
+    e.push_back(t.kinetic + t.elastic);
+    if (std::getenv("FIRN_TEST_VERBOSE") && test::world_rank() == 0 && s % 10 == 0)
+      std::printf("  step %d: kinetic %.4e J, elastic %.4e J\n", s, t.kinetic, t.elastic);
+  }
+  return e;
+}
+
+// Backward Euler is dissipative: with no external work (no gravity, walls far), the total
+// energy never increases from one step to the next (allowed: 1e-9 of the initial energy, the
+// solver tolerance's effect), on MLS and APIC transfers, for a soft block whose vibration the
+// step resolves (E = 1e4 Pa, 2.5x the explicit step) and a stiff one (E = 1e6 Pa, 23x).
+TEST(ImplicitEnergy, NeverIncreasesWithoutExternalWork) {
+  for (Transfer scheme : {Transfer::mls, Transfer::apic})
+    for (const char* model : {"neo_hookean", "fixed_corotated"})
+      for (double E : {1e4, 1e6}) {
+      const std::vector<double> e = energies(model, scheme, E, 60, 5e-3);
+      double worst = -1e300;
+      for (std::size_t s = 1; s < e.size(); ++s) worst = std::max(worst, e[s] - e[s - 1]);
+      if (test::world_rank() == 0)
+        std::printf("energy, %s %s E = %.0e Pa: %.4e J -> %.4e J in %zu steps, largest step-to-step change %+.3e J\n",
+                    model, to_string(scheme), E, e.front(), e.back(), e.size() - 1, worst);
+      EXPECT_LE(worst, 1e-9 * e.front()) << model << " " << to_string(scheme);
+      EXPECT_LT(e.back(), e.front());
+    }
+}
+
+/// The block's centre of mass and mean velocity.
+struct Motion {
+  double x, y, vx, vy;
+};
+Motion motion(const Simulation<2>& sim) {
+  const auto& P = sim.particles();
+  double m = 0, mx = 0, my = 0, px = 0, py = 0;
+  for (std::size_t p = 0; p < P.size(); ++p) {
+    m += P.mass[p];
+    mx += P.mass[p] * P.x[2 * p];
+    my += P.mass[p] * P.x[2 * p + 1];
+    px += P.mass[p] * P.v[2 * p];
+    py += P.mass[p] * P.v[2 * p + 1];
+  }
+  m = test::allsum(m);
+  return {test::allsum(mx) / m, test::allsum(my) / m, test::allsum(px) / m, test::allsum(py) / m};
+}
+
+// A block resting on a sticky floor stays where it is (it settles by its elastic compression,
+// rho g H^2 / (2 E) = 0.2 mm here, and does not drift), and one sliding on a slip floor keeps
+// its speed (no friction) and its height: at 25x the explicit step (E = 1e6 Pa).
+TEST(ImplicitWalls, BlockRestsOnStickyFloorAndSlidesOnSlipFloor) {
+  for (const char* floor : {"sticky", "slip"}) {
+    const bool slip = std::string(floor) == "slip";
+    const Scene scene = test::scene_from(
+        thrown_2d, {std::string("domain.faces.y_lower.boundary=\"") + floor + "\"", "bodies.0.lower=[0.1, 0.0]",
+                    "bodies.0.upper=[0.3, 0.1]", std::string("bodies.0.velocity=[") + (slip ? "0.5" : "0.0") + ", 0.0]",
+                    "colliders.0.center=[5.0, 5.0]", "time.dt=5e-3"});
+    Simulation<2> sim(PETSC_COMM_WORLD, scene);
+    const Motion m0 = motion(sim);
+    double lowest = 1e300;
+    while (sim.time() < 0.3 - 1e-9) {
+      sim.step(5e-3);
+      const Motion m = motion(sim);
+      lowest = std::min(lowest, m.y);
+    }
+    const Motion m1 = motion(sim);
+    if (test::world_rank() == 0)
+      std::printf("%s floor: centre moved (%+.2e, %+.2e) m, lowest %+.2e m, velocity (%+.3f, %+.3f) m/s\n", floor,
+                  m1.x - m0.x, m1.y - m0.y, lowest - m0.y, m1.vx, m1.vy);
+    EXPECT_NEAR(m1.y, m0.y, 0.1 * 0.02) << floor;  // a tenth of a cell: no sinking, no bouncing
+    EXPECT_GT(lowest, m0.y - 0.1 * 0.02) << floor;
+    EXPECT_NEAR(m1.vy, 0.0, 0.01) << floor;
+    if (slip) {
+      EXPECT_NEAR(m1.vx, 0.5, 0.01 * 0.5);  // no friction: 1 %
+      EXPECT_NEAR(m1.x - m0.x, 0.5 * 0.3, 0.02 * 0.15);
+    } else {
+      EXPECT_NEAR(m1.x, m0.x, 0.1 * 0.02);  // sticky: no drift
+      EXPECT_NEAR(m1.vx, 0.0, 0.01);
+    }
+  }
+}
 
 }  // namespace

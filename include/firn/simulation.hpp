@@ -57,6 +57,7 @@ class Simulation {
   const RunState& state() const { return state_; }
   void restore(const RunState& state) { state_ = state; }
 
+  Integrator<dim>& integrator() { return *integrator_; }
   const Particles<dim>& particles() const { return particles_; }
   Particles<dim>& particles() { return particles_; }
   const Grid<dim>& grid() const { return *grid_; }
