@@ -163,6 +163,24 @@ TYPED_TEST(DifferentialTest, ProjectedTangentIsPositiveSemiDefinite) {
     EXPECT_LT((m.stress_differential(I, s, dF, true) - m.stress_differential(I, s, dF)).norm(),
               1e-9 * modulus(m) * dF.norm());
   }
+  // Near rest (strains of a few %), wherever the principal tangent is already positive
+  // semi-definite (H's eigenvalues and every pair's a, b >= 0), the projection is exact.
+  int definite = 0;
+  for (int trial = 0; trial < 40; ++trial) {
+    const Mat<d> F = Mat<d>::Identity() + firn::test::random_matrix<d>(rng, 0.03);
+    const firn::PrincipalTangent<d> t = firn::principal_tangent(m, F, s);
+    bool psd = Eigen::SelfAdjointEigenSolver<Mat<d>>(0.5 * (t.H + t.H.transpose())).eigenvalues().minCoeff() >= 0;
+    for (int k = 0; k < firn::PrincipalTangent<d>::pairs; ++k) psd = psd && t.a[k] >= 0 && t.b[k] >= 0;
+    if (!psd) continue;
+    ++definite;
+    const Mat<d> dF = firn::test::random_matrix<d>(rng, 1.0);
+    EXPECT_LT((m.stress_differential(F, s, dF, true) - m.stress_differential(F, s, dF)).norm(),
+              1e-9 * modulus(m) * dF.norm())
+        << "F =\n" << F;
+  }
+  // The check above ran (a compressed fluid's tangent is indefinite even near rest: p > 0 makes
+  // its b < 0, so it has no such states).
+  if constexpr (!std::is_same_v<M, firn::Fluid<d>>) EXPECT_GE(definite, 5);
   this->RecordProperty("indefinite_directions", indefinite);
 }
 
