@@ -21,6 +21,9 @@
 
 #include <petsclog.h>
 
+#include <map>
+#include <string>
+
 #include "firn/check_petsc.hpp"
 
 namespace firn {
@@ -35,11 +38,15 @@ inline PetscClassId log_class() {
   return id;
 }
 
-/// Registers the event `name` under the class "Firn". Each call registers a new event, so
-/// call it once per name and keep the result.
+/// The event `name` under the class "Firn", registered at the first call for that name (two
+/// stages that time the same phase, e.g. the explicit and the implicit P2G, share its event).
 inline PetscLogEvent register_log_event(const char* name) {
+  static std::map<std::string, PetscLogEvent> events;
+  const auto found = events.find(name);
+  if (found != events.end()) return found->second;
   PetscLogEvent event;
   FIRN_PETSC(PetscLogEventRegister(name, log_class(), &event));
+  events.emplace(name, event);
   return event;
 }
 
