@@ -17,9 +17,9 @@ using namespace firn;
 
 namespace {
 
-/// A block of material squeezed against a sticky floor and a slip wall, moving and spinning:
-/// F != I, plastic models past their yield limits, some nodes constrained.
-const char* block_2d = R"(
+/// A block thrown at the sticky floor and the slip wall x_lower, through a slip disk (the model
+/// and its stiffness are set by each test: youngs_modulus is not a fluid's key).
+const char* thrown_2d = R"(
 [domain]
 dim = 2
 lower = [0.0, 0.0]
@@ -30,7 +30,8 @@ boundary = "slip"
 boundary = "sticky"
 [time]
 end = 1.0
-dt = 2e-4
+dt = 2e-3
+integrator = "implicit"
 [physics]
 gravity = [0.0, -9.81]
 [materials.m]
@@ -38,10 +39,15 @@ model = "neo_hookean"
 [[bodies]]
 material = "m"
 shape = "box"
-lower = [0.02, 0.0]
-upper = [0.3, 0.2]
+lower = [0.05, 0.03]
+upper = [0.25, 0.15]
 particles_per_cell = 4
-velocity = [-1.5, -1.0]
+velocity = [-1.0, -1.5]
+[[colliders]]
+shape = "sphere"
+center = [0.4, 0.0]
+radius = 0.1
+boundary = "slip"
 [output]
 directory = "unused"
 )";
@@ -83,6 +89,14 @@ double norm(::Vec a) {
   return n;
 }
 
+/// The Taylor tests' start: the block pressed on the floor, its first steps explicit.
+std::vector<std::string> with_explicit_start(std::vector<std::string> overrides) {
+  for (const char* o : {"time.integrator=\"explicit\"", "time.dt=2e-4", "bodies.0.lower=[0.02, 0.0]",
+                        "bodies.0.upper=[0.3, 0.2]", "bodies.0.velocity=[-1.5, -1.0]"})
+    overrides.insert(overrides.begin(), o);
+  return overrides;
+}
+
 /// Everything a Taylor test needs: a simulation a few explicit steps in, and the problem of its
 /// next step at dt (ten explicit steps' worth: the stress term matters).
 struct Setup {
@@ -94,7 +108,7 @@ struct Setup {
   std::vector<double> mass;
 
   Setup(const std::vector<std::string>& overrides, double dt)
-      : scene(test::scene_from(block_2d, overrides)),
+      : scene(test::scene_from(thrown_2d, with_explicit_start(overrides))),
         sim(PETSC_COMM_WORLD, scene),
         boundaries(scene.domain, sim.grid(), scene.colliders),
         in{sim.particles(), sim.materials(), transfer, boundaries, firn::Vec<2>(0.0, -9.81), 0.0, 0.0, dt, 1},
@@ -181,47 +195,12 @@ namespace {
 
 // --- Whole steps --------------------------------------------------------------------------------
 
-/// A jelly block thrown at the sticky floor and the slip wall x_lower, through a slip disk.
-const char* thrown_2d = R"(
-[domain]
-dim = 2
-lower = [0.0, 0.0]
-upper = [0.6, 0.4]
-cell_size = 0.02
-boundary = "slip"
-[domain.faces.y_lower]
-boundary = "sticky"
-[time]
-end = 1.0
-dt = 2e-3
-integrator = "implicit"
-[physics]
-gravity = [0.0, -9.81]
-[materials.m]
-model = "neo_hookean"
-youngs_modulus = 1e6
-[[bodies]]
-material = "m"
-shape = "box"
-lower = [0.05, 0.03]
-upper = [0.25, 0.15]
-particles_per_cell = 4
-velocity = [-1.0, -1.5]
-[[colliders]]
-shape = "sphere"
-center = [0.4, 0.0]
-radius = 0.1
-boundary = "slip"
-[output]
-directory = "unused"
-)";
-
 // 1 rank against 2, 3 and 4: the same Newton and Krylov iterations per step within +-1, and
 // particles within 10x the solver's tolerance (velocities: 10 x tolerance x the velocity scale
 // of the stopping test; positions: that, times the time run; F: that over dx).
 TEST(ImplicitDecomposition, SameAsOneRank) {
   const int steps = 40;
-  const Scene scene = test::scene_from(thrown_2d);
+  const Scene scene = test::scene_from(thrown_2d, {"materials.m.youngs_modulus=1e6"});
   std::vector<std::vector<double>> serial_iterations;
   std::map<std::uint64_t, test::State> serial;
   MPI_Comm self;
@@ -347,7 +326,7 @@ TEST(ImplicitWalls, BlockRestsOnStickyFloorAndSlidesOnSlipFloor) {
     const Scene scene = test::scene_from(
         thrown_2d, {std::string("domain.faces.y_lower.boundary=\"") + floor + "\"", "bodies.0.lower=[0.1, 0.0]",
                     "bodies.0.upper=[0.3, 0.1]", std::string("bodies.0.velocity=[") + (slip ? "0.5" : "0.0") + ", 0.0]",
-                    "colliders.0.center=[5.0, 5.0]", "time.dt=5e-3"});
+                    "colliders.0.center=[5.0, 5.0]", "time.dt=5e-3", "materials.m.youngs_modulus=1e6"});
     Simulation<2> sim(PETSC_COMM_WORLD, scene);
     const Motion m0 = motion(sim);
     double lowest = 1e300;
