@@ -90,28 +90,66 @@ double norm(::Vec a) {
 }
 
 /// The Taylor tests' start: the block pressed on the floor, its first steps explicit.
-std::vector<std::string> with_explicit_start(std::vector<std::string> overrides) {
-  for (const char* o : {"time.integrator=\"explicit\"", "time.dt=2e-4", "bodies.0.lower=[0.02, 0.0]",
-                        "bodies.0.upper=[0.3, 0.2]", "bodies.0.velocity=[-1.5, -1.0]"})
-    overrides.insert(overrides.begin(), o);
+std::vector<std::string> with_explicit_start(std::vector<std::string> overrides, int dim) {
+  std::vector<std::string> start = {"time.integrator=\"explicit\"", "time.dt=2e-4"};
+  if (dim == 2)
+    for (const char* o : {"bodies.0.lower=[0.02, 0.0]", "bodies.0.upper=[0.3, 0.2]", "bodies.0.velocity=[-1.5, -1.0]"})
+      start.push_back(o);
+  overrides.insert(overrides.begin(), start.begin(), start.end());
   return overrides;
 }
 
+/// The same in 3-D, coarser: a block pressed into the floor's corner with the slip wall, and a
+/// slip sphere.
+const char* pressed_3d = R"(
+[domain]
+dim = 3
+lower = [0.0, 0.0, 0.0]
+upper = [0.3, 0.25, 0.25]
+cell_size = 0.025
+boundary = "slip"
+[domain.faces.y_lower]
+boundary = "sticky"
+[time]
+end = 1.0
+[physics]
+gravity = [0.0, -9.81, 0.0]
+[materials.m]
+model = "neo_hookean"
+[[bodies]]
+material = "m"
+shape = "box"
+lower = [0.0, 0.0, 0.05]
+upper = [0.15, 0.1, 0.2]
+particles_per_cell = 8
+velocity = [-1.5, -1.0, 0.5]
+[[colliders]]
+shape = "sphere"
+center = [0.25, 0.0, 0.1]
+radius = 0.08
+boundary = "slip"
+[output]
+directory = "unused"
+)";
+
 /// Everything a Taylor test needs: a simulation a few explicit steps in, and the problem of its
 /// next step at dt (ten explicit steps' worth: the stress term matters).
+template <int dim>
 struct Setup {
   Scene scene;
-  Simulation<2> sim;
-  Boundaries<2> boundaries;
-  StepInputs<2> in;
-  ImplicitProblem<2> problem;
+  Simulation<dim> sim;
+  Boundaries<dim> boundaries;
+  TransferSettings transfer;
+  StepInputs<dim> in;
+  ImplicitProblem<dim> problem;
   std::vector<double> mass;
 
   Setup(const std::vector<std::string>& overrides, double dt)
-      : scene(test::scene_from(thrown_2d, with_explicit_start(overrides))),
+      : scene(test::scene_from(dim == 2 ? thrown_2d : pressed_3d, with_explicit_start(overrides, dim))),
         sim(PETSC_COMM_WORLD, scene),
         boundaries(scene.domain, sim.grid(), scene.colliders),
-        in{sim.particles(), sim.materials(), transfer, boundaries, firn::Vec<2>(0.0, -9.81), 0.0, 0.0, dt, 1},
+        transfer{scene.physics.transfer, scene.physics.flip_blend},
+        in{sim.particles(), sim.materials(), transfer, boundaries, gravity(), 0.0, 0.0, dt, 1},
         problem((advance(), sim.grid()), scene.implicit) {
     problem.begin_step(in);
     problem.set_dt(dt);
@@ -119,10 +157,14 @@ struct Setup {
     const double* owned = sim.grid().owned_array();
     for (PetscInt k = 0; k < sim.grid().owned().count(); ++k) mass.push_back(owned[k * sim.grid().dof()]);
   }
+  firn::Vec<dim> gravity() const {
+    firn::Vec<dim> g = firn::Vec<dim>::Zero();
+    g[1] = -9.81;
+    return g;
+  }
   void advance() {
     for (int s = 0; s < 30; ++s) sim.step(sim.stable_dt());
   }
-  TransferSettings transfer{Transfer::mls, 0.95};
 };
 
 /// The remainder r(eps) = |f(x + eps u) - f(x) - eps f'(x) u| for eps = 1e-2 ... 1e-6 must fall
@@ -139,11 +181,13 @@ void expect_second_order(const std::function<double(double)>& remainder, double 
   }
 }
 
+template <int dim = 2>
 void taylor_test(const std::string& model, std::vector<std::string> overrides, Transfer scheme = Transfer::mls) {
   overrides.push_back("materials.m.model=\"" + model + "\"");
   overrides.push_back(std::string("physics.transfer=\"") + to_string(scheme) + "\"");
-  Setup s(overrides, 2e-3);
-  ImplicitProblem<2>& P = s.problem;
+  Setup<dim> s(overrides, 2e-3);
+  ASSERT_EQ(s.transfer.scheme, scheme);
+  ImplicitProblem<dim>& P = s.problem;
   ::Vec v = P.create_vector(), u, w, g0, g1, Hu;
   FIRN_PETSC(VecDuplicate(v, &u));
   FIRN_PETSC(VecDuplicate(v, &w));
@@ -153,10 +197,10 @@ void taylor_test(const std::string& model, std::vector<std::string> overrides, T
   // v: the predictor plus a random velocity; u: a random direction of 1 m/s per component,
   // both feasible (constrained components zero).
   P.initial_guess(v);
-  random_direction<2>(s.sim.grid(), s.mass, 1, 0.3, w);
+  random_direction<dim>(s.sim.grid(), s.mass, 1, 0.3, w);
   P.project(w);
   FIRN_PETSC(VecAXPY(v, 1.0, w));
-  random_direction<2>(s.sim.grid(), s.mass, 2, 1.0, u);
+  random_direction<dim>(s.sim.grid(), s.mass, 2, 1.0, u);
   P.project(u);
   P.gradient(v, g0);
   const double E0 = P.energy(v), slope = dot(g0, u);
@@ -188,6 +232,11 @@ TEST(ImplicitTaylor, DruckerPrager) { taylor_test("drucker_prager", {}); }
 TEST(ImplicitTaylor, Fluid) { taylor_test("fluid", {"materials.m.bulk_modulus=1e5"}); }
 TEST(ImplicitTaylor, NeoHookeanAPIC) { taylor_test("neo_hookean", {}, Transfer::apic); }
 TEST(ImplicitTaylor, NeoHookeanPIC) { taylor_test("neo_hookean", {}, Transfer::pic); }
+TEST(ImplicitTaylor, NeoHookeanFLIP) { taylor_test("neo_hookean", {}, Transfer::flip); }
+TEST(ImplicitTaylor, NeoHookean3D) { taylor_test<3>("neo_hookean", {}); }
+TEST(ImplicitTaylor, Snow3D) { taylor_test<3>("snow", {"materials.m.youngs_modulus=1.4e5"}); }
+TEST(ImplicitTaylor, DruckerPrager3D) { taylor_test<3>("drucker_prager", {}); }
+TEST(ImplicitTaylor, NeoHookeanAPIC3D) { taylor_test<3>("neo_hookean", {}, Transfer::apic); }
 
 }  // namespace
 
