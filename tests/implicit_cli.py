@@ -11,8 +11,10 @@ CHECK is one of:
                    diagnostics.csv counts the retries and shows the halved steps
   petsc_options    -implicit_snes_monitor, -implicit_ksp_converged_reason, -log_view and
                    -implicit_ksp_type minres
-The scene: tests/scenes/implicit_block_2d.toml (a stiff block dropped on a sticky floor; see its
-header for the iteration counts). Every tolerance is stated, with what was measured, at the check.
+  snowball         snow at 10x the explicit run's dt against the explicit run: conservation and
+                   the distribution of Jp
+The scenes: tests/scenes/implicit_block_2d.toml (a stiff block dropped on a sticky floor; see its
+header for the iteration counts) and inputs/snowball.toml at 1 cm cells. Every tolerance is stated, with what was measured, at the check.
 
 Exit status 0 when every check of CHECK passes, 1 otherwise; each failure is printed.
 """
@@ -32,6 +34,7 @@ import firn_frames  # noqa: E402
 import firn_run  # noqa: E402
 
 BLOCK = os.path.join(HERE, "scenes", "implicit_block_2d.toml")
+SNOWBALL = os.path.join(HERE, "..", "inputs", "snowball.toml")
 DT_MAX = 1e-3  # time.dt_max of BLOCK
 EVENTS = ("FirnImplicitSolve", "FirnImplicitResidual", "FirnImplicitHessian", "FirnImplicitPCSetUp",
           "FirnImplicitEnergy")
@@ -40,6 +43,7 @@ NUMBER = r"([0-9.eE+-]+)"
 STOP = re.compile(rf"firn: run stopped: step (\d+), time {NUMBER} s: the implicit solve did not converge at dt "
                   rf"{NUMBER} s after (\d+) halving\(s\) of the step \((\w+) after (\d+) Newton iteration\(s\); "
                   rf"residual {NUMBER} kg m/s, tolerance {NUMBER} kg m/s\)")
+IMPLICIT = 'time.integrator="implicit"'
 
 
 def firn(args, scene, out, sets=(), options=()):
@@ -227,9 +231,87 @@ def check_petsc_options(args, work, failures):
         failures.append(f"MINRES and CG positions differ by {diff:.3e} m > {allowed:.3e} m")
 
 
+# ---------------------------------------------------------------- 3. snow and sand at 10x dt
+def explicit_dt(out):
+    """The largest step the explicit run of OUT took."""
+    return float(firn_frames.load_diagnostics(out)["dt"][1:].max())
+
+
+def check_steps(out, dt_explicit, factor, failures):
+    """Every step of the implicit run of OUT but the last (cut to land on time.end) is at least
+    FACTOR x the explicit run's largest step: none was halved either."""
+    d = firn_frames.load_diagnostics(out)
+    short = d["dt"][1:-1] < factor * dt_explicit * (1 - 1e-12)
+    print(f"implicit: {d['step'][-1]} steps of {d['dt'][1]:.4g} s ({d['dt'][1] / dt_explicit:.2f}x the explicit "
+          f"{dt_explicit:.4g} s), {int(d['newton_iterations'].sum())} Newton, {int(d['krylov_iterations'].sum())} "
+          f"Krylov iterations, {int(d['retries'].sum())} retries")
+    if short.any() or d["retries"].sum() != 0:
+        failures.append(f"{int(short.sum())} implicit steps below {factor}x the explicit dt, "
+                        f"{int(d['retries'].sum())} retries")
+
+
+def check_band(name, value, reference, low, high, failures, note=""):
+    """value / reference - 1 within [low, high]."""
+    rel = value / reference - 1
+    ok = low <= rel <= high
+    print(f"  {name}: implicit {value:.4f}, explicit {reference:.4f} ({rel:+.1%}, allowed {low:+.0%} .. {high:+.0%})"
+          f"{note}{'' if ok else '  FAIL'}")
+    if not ok:
+        failures.append(f"{name}: implicit {value:.4f} is {rel:+.1%} from the explicit {reference:.4f}")
+
+
+# Statistics of the snow's Jp compared by check_snowball, with the bands allowed at 1x and at 10x
+# the explicit dt (implicit / explicit - 1). Measured at 1x: compaction +0.4 %, median +1.6 %,
+# minimum -5.0 %, mean -3.7 %; at 10x: +1.4 %, +6.2 %, -40 %, -55 %. Halving the explicit run's
+# own dt (cfl 0.2) moves the mean by -16 % and the others by less than 2 %. So:
+#  - compaction mean(min(Jp, 1)), the volume the impact took (what hardens the snow): 2 % at 1x,
+#    3 % at 10x;
+#  - median: 5 % and 10 %;
+#  - minimum: 10 % at 1x; at 10x -50 % .. +10 %, a recorded gap: about 1.5 % of the particles,
+#    2-5 cells above the floor, are crushed during the impact to Jp 0.31-0.45 (1 % quantile 0.43
+#    against the explicit 0.60). At 0.5 cm cells (not run here) the minimum is 0.17 against 0.49;
+#  - mean: 20 % at 1x (the torn tail, Jp up to 75 in 35 % of the particles, is chaotic: see the
+#    explicit runs above); at 10x -70 % .. +10 %, a recorded gap: the ball tears less, and it
+#    slides on: the floor takes half the horizontal momentum the explicit impact takes from it
+#    (4.7 vs 9.4 kg m/s per m between t = 0.04 and 0.06 s).
+JP_STATS = [
+    ("compaction mean(min(Jp, 1))", lambda j: np.minimum(j, 1).mean(), {1: (-0.02, 0.02), 10: (-0.03, 0.03)}),
+    ("median", np.median, {1: (-0.05, 0.05), 10: (-0.10, 0.10)}),
+    ("minimum", np.min, {1: (-0.10, 0.10), 10: (-0.50, 0.10)}),
+    ("mean", np.mean, {1: (-0.20, 0.20), 10: (-0.70, 0.10)}),
+]
+RECORDED_GAPS = {("minimum", 10), ("mean", 10)}
+
+
+def check_snowball(args, work, failures):
+    # inputs/snowball.toml (5 m/s onto a floor with friction 0.3) at 1 cm cells (812 particles),
+    # to t = 0.2 s: the ball hits at t = 0.05 s, compacts (Jp < 1) and tears (Jp > 1) by 0.1 s.
+    # The explicit dt is set by the wave speed of snow at the hardening cap (sqrt(20) x 19.7 m/s):
+    # 4.4e-5 s. The implicit runs take fixed steps of 10x that (the check) and of 1x (the same
+    # physics at the same dt: what the 10x run's gaps owe to the large step).
+    sets = ["domain.cell_size=0.01", "time.end=0.2", "output.interval=0.05"]
+    explicit = os.path.join(work, "explicit")
+    if firn(args, SNOWBALL, explicit, sets).returncode != 0:
+        failures.append("the explicit run failed")
+        return
+    dt = explicit_dt(explicit)
+    a = check_conserved(explicit, failures)
+    for factor in (10, 1):
+        implicit = os.path.join(work, f"implicit_{factor}x")
+        if firn(args, SNOWBALL, implicit, sets + [IMPLICIT, f"time.dt={factor * dt!r}"]).returncode != 0:
+            failures.append(f"the implicit run at {factor}x the explicit dt failed")
+            continue
+        check_steps(implicit, dt, factor, failures)
+        b = check_conserved(implicit, failures, reference=a)
+        print(f"Jp at t = {b['time']} s ({len(b['Jp'])} particles), implicit at {factor}x the explicit dt:")
+        for name, statistic, bands in JP_STATS:
+            gap = " (recorded gap)" if (name, factor) in RECORDED_GAPS else ""
+            check_band(name, statistic(b["Jp"]), statistic(a["Jp"]), *bands[factor], failures, gap)
+
+
 def main():
     checks = {"retry_stop": check_retry_stop, "retry_succeed": check_retry_succeed,
-              "petsc_options": check_petsc_options}
+              "petsc_options": check_petsc_options, "snowball": check_snowball}
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("check", choices=sorted(checks))
     ap.add_argument("firn")

@@ -9,3 +9,11 @@ foreach(check retry_stop retry_succeed petsc_options)
     set_tests_properties(implicit_${check}_np${np} PROPERTIES PROCESSORS ${np} TIMEOUT 300 LABELS np${np})
   endforeach()
 endforeach()
+
+# Snow at 10x (and 1x) the explicit run's dt against the explicit run: inputs/snowball.toml at
+# 1 cm cells; particles, ids, mass and the distribution of Jp (bands and measured values in
+# implicit_cli.py). 15-40 s on the shared 2-core machine (the 1x implicit run is most of it).
+add_test(NAME implicit_snowball_np2
+         COMMAND ${FIRN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/implicit_cli.py snowball $<TARGET_FILE:firn>
+                 ${CMAKE_CURRENT_BINARY_DIR}/implicit_snowball_np2 --ranks 2)
+set_tests_properties(implicit_snowball_np2 PROPERTIES PROCESSORS 2 TIMEOUT 600 LABELS np2)
