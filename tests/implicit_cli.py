@@ -13,8 +13,11 @@ CHECK is one of:
                    -implicit_ksp_type minres
   snowball         snow at 10x the explicit run's dt against the explicit run: conservation and
                    the distribution of Jp
+  column_collapse  sand at 10x the explicit run's dt against the explicit run: conservation,
+                   runout and final height
 The scenes: tests/scenes/implicit_block_2d.toml (a stiff block dropped on a sticky floor; see its
-header for the iteration counts) and inputs/snowball.toml at 1 cm cells. Every tolerance is stated, with what was measured, at the check.
+header for the iteration counts), inputs/snowball.toml at 1 cm cells, and the CI-sized a = 0.5
+case of tests/column_collapse.py. Every tolerance is stated, with what was measured, at the check.
 
 Exit status 0 when every check of CHECK passes, 1 otherwise; each failure is printed.
 """
@@ -30,6 +33,7 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.realpath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "postprocess"))
+import column_collapse  # noqa: E402
 import firn_frames  # noqa: E402
 import firn_run  # noqa: E402
 
@@ -309,9 +313,46 @@ def check_snowball(args, work, failures):
             check_band(name, statistic(b["Jp"]), statistic(a["Jp"]), *bands[factor], failures, gap)
 
 
+def check_column_collapse(args, work, failures):
+    # The a = 0.5 case of tests/column_collapse.py at its CI size (5 mm cells, 3200 particles,
+    # t_end 0.707 s); explicit dt 1.17e-4 s (the wave speed of the sand, 17 m/s), the implicit run
+    # takes fixed steps of 10x that.
+    case = column_collapse.Case(0.5, column_collapse.ci_cells(0.5), 0.005)
+    # A diagnostics row every step (the scene has one every 20): the explicit run's largest dt.
+    cc_args = argparse.Namespace(firn=args.firn, ranks=args.ranks, set=["output.diagnostics_interval=1"],
+                                 timeout=600)
+    explicit = column_collapse.run_case(cc_args, case, os.path.join(work, "explicit"))
+    if explicit is None:
+        failures.append("the explicit run failed")
+        return
+    dt = explicit_dt(explicit[0])
+    cc_args.set += [IMPLICIT, f"time.dt={10 * dt!r}"]
+    implicit = column_collapse.run_case(cc_args, case, os.path.join(work, "implicit"))
+    if implicit is None:
+        failures.append("the implicit run failed")
+        return
+    check_steps(implicit[0], dt, 10, failures)
+    a = check_conserved(explicit[0], failures)
+    b = check_conserved(implicit[0], failures, reference=a)
+    (la, ha, _), (lb, hb, _) = (column_collapse.measure(f["position"], case.dx, case.ppc) for f in (a, b))
+    print(f"deposit at t = {b['time']} s (column_collapse.py's measurement), Lube 2005 runout "
+          f"{column_collapse.lube_runout(case.a):.3f}:")
+    # Measured (implicit vs explicit): runout (L_inf - L0)/L0 0.270 vs 0.708 (-62 %), final
+    # height 0.471 vs 0.498 L0 (-5.4 %). Runout -70 % .. +10 %, a recorded gap: at 10x dt the
+    # implicit sand creeps, as if viscous (the front still moves 5 mm in the last 0.07 s, kinetic
+    # energy 5e-3 of the energy released). With the same dt as the explicit run the implicit
+    # runout is 0.42; the explicit one is itself not converged in dt (at 1 cm cells: 0.61, 0.54,
+    # 0.48, 0.43 at cfl 0.4, 0.2, 0.1, 0.05, against an implicit 0.38, 0.40, 0.40 at 1, 0.26 and
+    # 0.1 times the explicit dt). Final height within 10 %: the top of a low column stays put.
+    check_band("runout (L_inf - L0)/L0", (lb - case.l0) / case.l0, (la - case.l0) / case.l0, -0.70, 0.10,
+               failures, " (recorded gap)")
+    check_band("final height H_inf/L0", hb / case.l0, ha / case.l0, -0.10, 0.10, failures)
+
+
 def main():
     checks = {"retry_stop": check_retry_stop, "retry_succeed": check_retry_succeed,
-              "petsc_options": check_petsc_options, "snowball": check_snowball}
+              "petsc_options": check_petsc_options, "snowball": check_snowball,
+              "column_collapse": check_column_collapse}
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("check", choices=sorted(checks))
     ap.add_argument("firn")
