@@ -244,11 +244,14 @@ def firn_command(args, firn, scene, np_, overrides, rss_dir, out_dir, extra=()):
     return cmd
 
 
-def run_firn(args, firn, scene, np_, overrides, timeout):
+def run_firn(args, firn, scene, np_, overrides, timeout, extra=(), inspect=None):
+    """One Firn run in a fresh temporary directory (args.mpirun, args.keep): the summary line's
+    figures, peak RSS and CPU share. `extra`: more words after --output (PETSc options);
+    `inspect(out_dir, stdout)`: a dict merged into the result, read before the directory goes."""
     tmp = tempfile.mkdtemp(prefix="firn-bench-")
     try:
         out_dir = os.path.join(tmp, "out")
-        cmd = firn_command(args, firn, scene, np_, overrides, tmp, out_dir)
+        cmd = firn_command(args, firn, scene, np_, overrides, tmp, out_dir, extra)
         out, wall = run(cmd, timeout)
         m = re.search(r"summary: steps=(\d+) particles=(\d+) stepping_seconds=(\S+) "
                       r"particle_steps_per_second=(\S+)", out)
@@ -260,14 +263,44 @@ def run_firn(args, firn, scene, np_, overrides, timeout):
         rss = [r[0] for r in ranks]
         # CPU share: CPU seconds / wall seconds per rank (1.0 = the rank had a core to itself).
         share = statistics.mean(r[2] / r[1] for r in ranks if r[1] > 0)
-        return {"steps": int(m.group(1)), "particles": int(m.group(2)), "seconds": float(m.group(3)),
-                "ps": float(m.group(4)), "rss_kB": max(rss), "rss_sum_kB": sum(rss), "wall": wall,
-                "cpu_share": share, "cmd": cmd}
+        result = {"steps": int(m.group(1)), "particles": int(m.group(2)), "seconds": float(m.group(3)),
+                  "ps": float(m.group(4)), "rss_kB": max(rss), "rss_sum_kB": sum(rss), "wall": wall,
+                  "cpu_share": share, "cmd": cmd}
+        if inspect is not None:
+            result.update(inspect(out_dir, out))
+        return result
     finally:
         if not args.keep:
             shutil.rmtree(tmp, ignore_errors=True)
         else:
             log("  kept " + tmp)
+
+
+def run_interleaved(configs, repeats, wait_idle_s, describe, width=8):
+    """Run every (name, fn) of configs `repeats` times, interleaved, the order rotated each
+    repeat so no configuration always runs right after another; a configuration that fails once
+    is not run again. Returns ({name: [results]}, {name: failure message}); prints one line a run
+    (describe(result) after the name)."""
+    results = {name: [] for name, _ in configs}
+    failures = {}
+    for rep in range(repeats):
+        log("repeat %d/%d, load average %s" % (rep + 1, repeats, loadavg()))
+        order = configs[rep % len(configs):] + configs[:rep % len(configs)]
+        for name, fn in order:
+            if name in failures:
+                continue
+            busy = wait_idle(wait_idle_s)
+            if busy is not None and busy > 0.2:
+                log("  (machine still %.0f%% busy after waiting %g s)" % (100 * busy, wait_idle_s))
+            try:
+                r = fn()
+            except RunFailed as e:
+                failures[name] = str(e)
+                log("[%d/%d] %-*s FAILED: %s" % (rep + 1, repeats, width, name, e))
+                continue
+            results[name].append(r)
+            log("[%d/%d] %-*s %s" % (rep + 1, repeats, width, name, describe(r)))
+    return results, failures
 
 
 # --- report -------------------------------------------------------------------------------
@@ -360,31 +393,14 @@ def main():
     ]
     if nh_scene:  # the same grid and dt (same rho, E, nu) with Firn's Neo-Hookean cube
         configs.append(("firn-nh", lambda: run_firn(args, firn, nh_scene, 1, overrides, args.timeout)))
-    results = {name: [] for name, _ in configs}
-    failures = {}
-    for rep in range(args.repeats):
-        log("repeat %d/%d, load average %s" % (rep + 1, args.repeats, loadavg()))
-        # Rotate the order each repeat so no configuration always runs right after another.
-        order = configs[rep % len(configs):] + configs[:rep % len(configs)]
-        for name, fn in order:
-            if name in failures:
-                continue
-            busy = wait_idle(args.wait_idle)
-            if busy is not None and busy > 0.2:
-                log("  (machine still %.0f%% busy after waiting %g s)" % (100 * busy, args.wait_idle))
-            try:
-                r = fn()
-            except RunFailed as e:
-                failures[name] = str(e)
-                log("[%d/%d] %-8s FAILED: %s" % (rep + 1, args.repeats, name, e))
-                continue
-            results[name].append(r)
-            extra = ""
-            if "steps" in r:
-                extra = " steps=%d stepping=%.3fs" % (r["steps"], r["seconds"])
-            log("[%d/%d] %-8s %.4e particle-steps/s  particles=%d  peak RSS %d kB/rank%s  wall %.1fs  cpu %.0f%%"
-                % (rep + 1, args.repeats, name, r["ps"], r["particles"], r["rss_kB"], extra, r["wall"],
-                   100 * r["cpu_share"]))
+    def describe(r):
+        extra = ""
+        if "steps" in r:
+            extra = " steps=%d stepping=%.3fs" % (r["steps"], r["seconds"])
+        return "%.4e particle-steps/s  particles=%d  peak RSS %d kB/rank%s  wall %.1fs  cpu %.0f%%" % (
+            r["ps"], r["particles"], r["rss_kB"], extra, r["wall"], 100 * r["cpu_share"])
+
+    results, failures = run_interleaved(configs, args.repeats, args.wait_idle, describe)
 
     ref, f1, f2, base, gbase = (results[k] for k in ("refmpm", "firn-1", "firn-2", "baseline", "gridbase"))
     fnh = results.get("firn-nh", [])
