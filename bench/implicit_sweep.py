@@ -252,12 +252,7 @@ def main():
                     help="explicit runs stop after about this many steps when the window needs more (default 600)")
     ap.add_argument("--no-snow", action="store_true", help="skip the snow scene")
     ap.add_argument("--no-probe", action="store_true", help="skip the -log_view cost runs and the preconditioner runs")
-    ap.add_argument("--mpirun", default="mpirun --allow-run-as-root --oversubscribe --bind-to none",
-                    help="MPI launcher and its flags")
-    ap.add_argument("--timeout", type=float, default=900, help="seconds per run (default 900)")
-    ap.add_argument("--keep", action="store_true", help="keep each run's temporary output directory")
-    ap.add_argument("--wait-idle", type=float, default=0, metavar="SECONDS",
-                    help="before each run wait up to SECONDS for the CPUs to be < 20%% busy (default 0: don't)")
+    rb.add_run_options(ap, timeout=900)
     args = ap.parse_args()
     if args.repeats is None:
         args.repeats = 1 if args.quick else 3

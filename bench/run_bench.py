@@ -323,6 +323,16 @@ def verdict(name, value):
     return "MET" if ok else "MISSED"
 
 
+def add_run_options(ap, timeout):
+    """The options run_firn and run_interleaved read: --mpirun, --timeout, --keep, --wait-idle."""
+    ap.add_argument("--mpirun", default="mpirun --allow-run-as-root --oversubscribe --bind-to none",
+                    help="MPI launcher and its flags")
+    ap.add_argument("--timeout", type=float, default=timeout, help="seconds per run (default %g)" % timeout)
+    ap.add_argument("--keep", action="store_true", help="keep each run's temporary output directory")
+    ap.add_argument("--wait-idle", type=float, default=0, metavar="SECONDS",
+                    help="before each run wait up to SECONDS for the CPUs to be < 20%% busy (default 0: don't)")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--build", required=True, help="build directory holding the firn executable")
@@ -334,12 +344,7 @@ def main():
     ap.add_argument("--refmpm-src", default=DEFAULT_REFMPM_SRC,
                     help="reference loop source (default bench/refmpm.cpp)")
     ap.add_argument("--cxx", default="g++", help="compiler for refmpm (default g++)")
-    ap.add_argument("--mpirun", default="mpirun --allow-run-as-root --oversubscribe --bind-to none",
-                    help="MPI launcher and its flags")
-    ap.add_argument("--timeout", type=float, default=3600, help="seconds per run (default 3600)")
-    ap.add_argument("--keep", action="store_true", help="keep each run's temporary output directory")
-    ap.add_argument("--wait-idle", type=float, default=0, metavar="SECONDS",
-                    help="before each run wait up to SECONDS for the CPUs to be < 20%% busy (default 0: don't)")
+    add_run_options(ap, timeout=3600)
     args = ap.parse_args()
     if args.repeats < 1 or args.grid < 4 or args.steps < 1:
         ap.error("--repeats >= 1, --grid >= 4, --steps >= 1")
