@@ -244,7 +244,7 @@ def main():
                     % ",".join("%g" % e for e in YOUNGS))
     ap.add_argument("--ranks", type=lambda s: [int(x) for x in s.split(",")], default=[1, 2],
                     help="comma-separated rank counts (default 1,2)")
-    ap.add_argument("--window", type=float, default=0.02, help="simulated seconds per run (default 0.02)")
+    ap.add_argument("--window", type=float, default=0.016, help="simulated seconds per run (default 0.016)")
     ap.add_argument("--dt-max", type=float, default=2e-3,
                     help="time.dt_max of every run [s] (default 2e-3: the implicit step; the explicit one stays "
                          "below it at every E of the sweep)")
