@@ -194,7 +194,7 @@ def sweep_table(title, info, cases, results, failures, args):
     rb.log("  dt = median step (diagnostics.csv); newton, krylov = iterations per step; ret = step halvings")
     rb.log("  (largest over the repeats); kr/exp = Krylov iterations per explicit dt of simulated time")
     rb.log("  (krylov/step x exp dt / imp dt); exp/imp = explicit wall/sim over implicit wall/sim (> 1:")
-    rb.log("  implicit is faster); cpu e/i = median CPU share %% of the explicit / implicit runs (CPU s / wall s")
+    rb.log("  implicit is faster); cpu e/i = median CPU share % of the explicit / implicit runs (CPU s / wall s")
     rb.log("  of each rank's process, start-up included: below about 75 the machine was busy). Explicit runs")
     rb.log("  end after about %d steps where the window would take more." % args.explicit_steps)
     # Scaling 1 -> 2 ranks.
