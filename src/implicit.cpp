@@ -74,7 +74,7 @@ void ImplicitProblem<dim>::begin_step(const StepInputs<dim>& in) {
   in_ = &in;
   const std::size_t n = in.particles.size();
   stress_.resize(dim * dim * n);
-  tangents_.resize(dim * dim * dim * dim * n);
+  tangents_.resize(implicit::tangent_width<dim> * n);
   const PetscInt nodes = grid_.owned().count();
   const int dof = grid_.dof();
   mass_.assign(nodes, 0.0);
@@ -271,19 +271,19 @@ void ImplicitProblem<dim>::linearize(::Vec v, bool project_psd) {
   constexpr int nm = dim * dim;
   const StepInputs<dim>& in = *in_;
   const implicit::ParticleLoop<dim> loop{in.particles, in.materials, in.transfer.scheme, grid_, dt_};
-  implicit::linearize(loop, spread(v), project_psd, tangents_.data());
+  // The tangents, and the preconditioner's blocks: m (1 + c dt) I (+ the stiffness's diagonal
+  // blocks, summed over ranks).
+  const bool with_blocks = spec_.preconditioner == ImplicitPreconditioner::block_jacobi;
+  FIRN_PETSC(VecZeroEntries(block_local_));
+  {
+    WriteArray local(block_local_);
+    implicit::linearize(loop, spread(v), project_psd, tangents_.data(), dt_, with_blocks ? local.a : nullptr);
+  }
   grid_.end_g2p();
-
-  // The preconditioner's blocks: m (1 + c dt) I (+ the stiffness's diagonal blocks).
   const PetscInt nodes = grid_.owned().count();
   const double damped = 1.0 + in.damping * dt_;
   std::vector<double> blocks(nm * nodes, 0.0);
-  if (spec_.preconditioner == ImplicitPreconditioner::block_jacobi) {
-    FIRN_PETSC(VecZeroEntries(block_local_));
-    {
-      WriteArray local(block_local_);
-      implicit::scatter_stiffness_blocks(loop, tangents_.data(), dt_, local.a);
-    }
+  if (with_blocks) {
     FIRN_PETSC(VecZeroEntries(block_global_));
     FIRN_PETSC(DMLocalToGlobalBegin(block_dm_, block_local_, ADD_VALUES, block_global_));
     FIRN_PETSC(DMLocalToGlobalEnd(block_dm_, block_local_, ADD_VALUES, block_global_));

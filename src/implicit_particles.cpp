@@ -97,62 +97,107 @@ double strain_energy(const ParticleLoop<dim>& loop, const double* local, double*
   return inverted ? std::numeric_limits<double>::infinity() : sum;
 }
 
+namespace {
+
+/// The stored form of a particle's tangent (tangent_width doubles): U, W = F^n V, H (column-
+/// major), then a and b of the pairs (0,1) (, (0,2), (1,2)).
 template <int dim>
-void linearize(const ParticleLoop<dim>& loop, const double* local, bool project_psd, double* tangents) {
-  constexpr int nm = dim * dim;
+struct StoredTangent {
+  static constexpr int pairs = dim * (dim - 1) / 2;
+  double* d;
+  double* U() const { return d; }
+  double* W() const { return d + dim * dim; }
+  double* H() const { return d + 2 * dim * dim; }
+  double* a() const { return d + 3 * dim * dim; }
+  double* b() const { return d + 3 * dim * dim + pairs; }
+};
+
+/// S = U dP^(dt U^T G W) W^T, plain loops (Eigen's products of mapped matrices were calls).
+template <int dim>
+FIRN_INLINE Mat<dim> apply_stored(const double* t, const Mat<dim>& G, double dt) {
+  constexpr int pairs = dim * (dim - 1) / 2;
+  const double *U = t, *W = t + dim * dim, *H = t + 2 * dim * dim, *a = t + 3 * dim * dim, *b = a + pairs;
+  double UG[dim][dim] = {}, dF[dim][dim] = {}, dP[dim][dim] = {}, UdP[dim][dim] = {};
+  for (int i = 0; i < dim; ++i)  // U^T G
+    for (int j = 0; j < dim; ++j)
+      for (int k = 0; k < dim; ++k) UG[i][j] += U[k + dim * i] * G(k, j);
+  for (int i = 0; i < dim; ++i)  // dt U^T G W
+    for (int j = 0; j < dim; ++j) {
+      double sum = 0;
+      for (int k = 0; k < dim; ++k) sum += UG[i][k] * W[k + dim * j];
+      dF[i][j] = dt * sum;
+    }
+  for (int i = 0; i < dim; ++i)
+    for (int j = 0; j < dim; ++j) dP[i][i] += H[i + dim * j] * dF[j][j];
+  int k = 0;
+  for (int i = 0; i < dim; ++i)
+    for (int j = i + 1; j < dim; ++j, ++k) {
+      dP[i][j] = 0.5 * (a[k] + b[k]) * dF[i][j] + 0.5 * (a[k] - b[k]) * dF[j][i];
+      dP[j][i] = 0.5 * (a[k] - b[k]) * dF[i][j] + 0.5 * (a[k] + b[k]) * dF[j][i];
+    }
+  for (int i = 0; i < dim; ++i)  // U dP^
+    for (int j = 0; j < dim; ++j)
+      for (int l = 0; l < dim; ++l) UdP[i][j] += U[i + dim * l] * dP[l][j];
+  Mat<dim> S;
+  for (int i = 0; i < dim; ++i)  // (U dP^) W^T
+    for (int j = 0; j < dim; ++j) {
+      double sum = 0;
+      for (int l = 0; l < dim; ++l) sum += UdP[i][l] * W[j + dim * l];
+      S(i, j) = sum;
+    }
+  return S;
+}
+
+}  // namespace
+
+template <int dim>
+void linearize(const ParticleLoop<dim>& loop, const double* local, bool project_psd, double* tangents, double factor,
+               double* blocks) {
+  constexpr int nm = dim * dim, width = tangent_width<dim>;
   const Particles<dim>& P = loop.particles;
+  const int dof = loop.grid.dof();
   for_each_particle(loop, [&](std::size_t p, const auto& model, auto&& stencil) {
     const Mat<dim> Fn = deformation(P, p);
     const Mat<dim> F = Fn + loop.dt * stencil.gradient(local) * Fn;
     const PrincipalTangent<dim> t = principal_tangent(model, F, P.model_state(p), project_psd);
-    Eigen::Map<Eigen::Matrix<double, nm, nm>> T(tangents + nm * nm * p);
+    const StoredTangent<dim> st{tangents + width * p};
+    const Mat<dim> W = Fn * t.V;
+    for (int k = 0; k < nm; ++k) st.U()[k] = t.U.data()[k], st.W()[k] = W.data()[k], st.H()[k] = t.H.data()[k];
+    for (int k = 0; k < StoredTangent<dim>::pairs; ++k) st.a()[k] = t.a[k], st.b()[k] = t.b[k];
+    if (!blocks) return;
+    // T_p column by column (G = e_k e_l^T), then its diagonal blocks on the stencil's nodes.
+    double T[nm * nm];
     for (int l = 0; l < dim; ++l)
       for (int k = 0; k < dim; ++k) {
-        // G = e_k e_l^T: dF = dt e_k (row l of F^n).
-        Mat<dim> dF = Mat<dim>::Zero();
-        dF.row(k) = loop.dt * Fn.row(l);
-        const Mat<dim> S = t.apply(dF) * Fn.transpose();
-        T.col(k + dim * l) = Eigen::Map<const Eigen::Matrix<double, nm, 1>>(S.data());
+        Mat<dim> G = Mat<dim>::Zero();
+        G(k, l) = 1;
+        const Mat<dim> S = apply_stored<dim>(st.d, G, loop.dt);
+        for (int r = 0; r < nm; ++r) T[r + nm * (k + dim * l)] = S.data()[r];
       }
+    const double s = factor * P.volume0[p];
+    stencil.visit([&](std::ptrdiff_t offset, const Vec<dim>& q) {
+      double* K = blocks + (offset / dof) * nm;
+      // K[a][b] = sum_j q_j sum_l T(a + dim j, b + dim l) q_l
+      for (int b = 0; b < dim; ++b)
+        for (int a = 0; a < dim; ++a) {
+          double sum = 0;
+          for (int j = 0; j < dim; ++j) {
+            double inner = 0;
+            for (int l = 0; l < dim; ++l) inner += T[(a + dim * j) + nm * (b + dim * l)] * q[l];
+            sum += q[j] * inner;
+          }
+          K[a * dim + b] += s * sum;
+        }
+    });
   });
 }
 
 template <int dim>
 void tangent_stress(const ParticleLoop<dim>& loop, const double* local, const double* tangents, double* stress) {
-  constexpr int nm = dim * dim;
+  constexpr int nm = dim * dim, width = tangent_width<dim>;
   for_each_particle(loop, [&](std::size_t p, const auto&, auto&& stencil) {
-    const Mat<dim> G = stencil.gradient(local);
-    // vec(S) = T vec(G), written out (Eigen's product of a mapped 9x9 was a GEMV call).
-    const double* T = tangents + nm * nm * p;
-    double S[nm] = {};
-    for (int c = 0; c < nm; ++c)
-      for (int r = 0; r < nm; ++r) S[r] += T[r + nm * c] * G.data()[c];
-    for (int r = 0; r < nm; ++r) stress[nm * p + r] = S[r];
-  });
-}
-
-template <int dim>
-void scatter_stiffness_blocks(const ParticleLoop<dim>& loop, const double* tangents, double factor, double* blocks) {
-  constexpr int nm = dim * dim;
-  const int dof = loop.grid.dof();
-  for_each_particle(loop, [&](std::size_t p, const auto&, auto&& stencil) {
-    const Eigen::Map<const Eigen::Matrix<double, nm, nm>> T(tangents + nm * nm * p);
-    const double s = factor * loop.particles.volume0[p];
-    stencil.visit([&](std::ptrdiff_t offset, const Vec<dim>& q) {
-      double* K = blocks + (offset / dof) * nm;
-      // K[a][b] = sum_j q_j sum_l T(a + dim j, b + dim l) q_l
-      for (int b = 0; b < dim; ++b) {
-        for (int a = 0; a < dim; ++a) {
-          double sum = 0;
-          for (int j = 0; j < dim; ++j) {
-            double inner = 0;
-            for (int l = 0; l < dim; ++l) inner += T(a + dim * j, b + dim * l) * q[l];
-            sum += q[j] * inner;
-          }
-          K[a * dim + b] += s * sum;
-        }
-      }
-    });
+    const Mat<dim> S = apply_stored<dim>(tangents + width * p, stencil.gradient(local), loop.dt);
+    for (int r = 0; r < nm; ++r) stress[nm * p + r] = S.data()[r];
   });
 }
 
@@ -174,9 +219,8 @@ bool viscous_stress(const ParticleLoop<dim>& loop, double* stress) {
 
 #define FIRN_INSTANTIATE(dim)                                                                          \
   template double strain_energy<dim>(const ParticleLoop<dim>&, const double*, double*);               \
-  template void linearize<dim>(const ParticleLoop<dim>&, const double*, bool, double*);              \
+  template void linearize<dim>(const ParticleLoop<dim>&, const double*, bool, double*, double, double*); \
   template void tangent_stress<dim>(const ParticleLoop<dim>&, const double*, const double*, double*); \
-  template void scatter_stiffness_blocks<dim>(const ParticleLoop<dim>&, const double*, double, double*); \
   template bool viscous_stress<dim>(const ParticleLoop<dim>&, double*);
 FIRN_INSTANTIATE(2)
 FIRN_INSTANTIATE(3)

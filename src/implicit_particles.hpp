@@ -30,20 +30,26 @@ struct ParticleLoop {
 template <int dim>
 double strain_energy(const ParticleLoop<dim>& loop, const double* local, double* stress);
 
-/// The linearisation at v: per particle the nmat x nmat matrix T_p (column-major) with
-/// vec(dP(dt G F^n) (F^n)^T) = T_p vec(G), the stress differential of the model at F_p(v)
-/// (made positive semi-definite with `project_psd`), for a velocity-gradient direction G.
+/// Doubles per particle of the stored linearisation: the principal tangent at F_p(v)
+/// (PrincipalTangent: U, W = F^n V, H, and the pairs' a, b), from which a Hessian action
+/// rebuilds S = dP(dt G F^n) F^nT = U dP^(dt U^T G W) W^T: 33 doubles in 3-D rather than the 81
+/// of the full dim^2 x dim^2 matrix (384 B less per particle; the action takes the same time,
+/// measured: 3.6 ms per action for 32k particles either way).
 template <int dim>
-void linearize(const ParticleLoop<dim>& loop, const double* local, bool project_psd, double* tangents);
+constexpr int tangent_width = 3 * dim * dim + dim * (dim - 1);
 
-/// stress_p = T_p vec(grad u_p) for the direction u in `local`.
+/// The linearisation at v: per particle the model's principal tangent at F_p(v) (made positive
+/// semi-definite with `project_psd`), stored in `tangents` (tangent_width doubles each). If
+/// `blocks` is not null, also the diagonal blocks of the stiffness: K_i[a][b] += factor V_p
+/// sum_{j,l} T_p[(a,j),(b,l)] q_ip,j q_ip,l into `blocks`, a ghosted array of dim*dim doubles
+/// per node (row-major a, b), with T_p the matrix vec(dP(dt G F^n) F^nT) = T_p vec(G).
+template <int dim>
+void linearize(const ParticleLoop<dim>& loop, const double* local, bool project_psd, double* tangents, double factor,
+               double* blocks);
+
+/// stress_p = dP(dt grad u_p F^n) F^nT for the direction u in `local`, from the stored tangents.
 template <int dim>
 void tangent_stress(const ParticleLoop<dim>& loop, const double* local, const double* tangents, double* stress);
-
-/// The diagonal blocks of the stiffness: K_i[a][b] += factor V_p sum_{j,l} T_p[(a,j),(b,l)]
-/// q_ip,j q_ip,l into `blocks`, a ghosted array of dim*dim doubles per node (row-major a, b).
-template <int dim>
-void scatter_stiffness_blocks(const ParticleLoop<dim>& loop, const double* tangents, double factor, double* blocks);
 
 /// The viscous part of the Kirchhoff stress at the step's start, tau(F^n, C^n) - tau(F^n, 0)
 /// (treated explicitly: it is not part of the energy); true if any is non-zero on this rank.
