@@ -107,9 +107,6 @@ void ImplicitProblem<dim>::begin_step(const StepInputs<dim>& in) {
     for (PetscInt k = 0; k < nodes; ++k)
       for (int i = 0; i < dim; ++i) force0_[dim * k + i] = f[std::ptrdiff_t(k) * dof + 1 + i];
   }
-  // Slot 0 of the owned array keeps the mass: the boundaries look for it.
-  double* o = grid_.owned_array();
-  for (PetscInt k = 0; k < nodes; ++k) o[std::ptrdiff_t(k) * dof] = mass_[k];
 }
 
 template <int dim>
@@ -121,6 +118,8 @@ void ImplicitProblem<dim>::set_dt(double dt) {
   constraints_.clear();
   const PetscInt nodes = grid_.owned().count();
   std::vector<int> slot(nodes, -1);
+  // Slot 0 of the owned array gets the mass back (the scatters of a solve overwrite it): the
+  // boundaries look for it.
   double* owned = grid_.owned_array();
   for (PetscInt k = 0; k < nodes; ++k) owned[std::ptrdiff_t(k) * grid_.dof()] = mass_[k];
   in.boundaries.for_each_contact(
@@ -195,7 +194,7 @@ void ImplicitProblem<dim>::initial_guess(::Vec v) const {
 }
 
 template <int dim>
-const double* ImplicitProblem<dim>::spread(::Vec v) {
+const double* ImplicitProblem<dim>::spread(::Vec v, bool free_part) {
   const int dof = grid_.dof();
   double* owned = grid_.owned_array();
   {
@@ -203,6 +202,11 @@ const double* ImplicitProblem<dim>::spread(::Vec v) {
     for (std::size_t k = 0; k < mass_.size(); ++k)
       for (int i = 0; i < dim; ++i) owned[std::ptrdiff_t(k) * dof + 1 + i] = x.a[dim * k + i];
   }
+  if (free_part)
+    for (const Constraint& c : constraints_) {
+      Eigen::Map<Vec<dim>> vk(owned + std::ptrdiff_t(c.node) * dof + 1);
+      vk -= c.fixed * vk;
+    }
   return grid_.gather();
 }
 
@@ -318,20 +322,10 @@ void ImplicitProblem<dim>::hessian(::Vec u, ::Vec Hu) {
   const StepInputs<dim>& in = *in_;
   const implicit::ParticleLoop<dim> loop{in.particles, in.materials, in.transfer.scheme, grid_, dt_};
   // P u into the grid (the constrained part is added back as identity below).
-  const int dof = grid_.dof();
-  double* owned = grid_.owned_array();
-  {
-    ReadArray x(u);
-    for (std::size_t k = 0; k < mass_.size(); ++k)
-      for (int i = 0; i < dim; ++i) owned[std::ptrdiff_t(k) * dof + 1 + i] = x.a[dim * k + i];
-    for (const Constraint& c : constraints_) {
-      Eigen::Map<Vec<dim>> uk(owned + std::ptrdiff_t(c.node) * dof + 1);
-      uk -= c.fixed * uk;
-    }
-  }
-  implicit::tangent_stress(loop, grid_.gather(), tangents_.data(), stress_.data());
+  implicit::tangent_stress(loop, spread(u, true), tangents_.data(), stress_.data());
   grid_.end_g2p();
   const double* f = scatter_stress();
+  const int dof = grid_.dof();
   const double damped = 1.0 + in.damping * dt_;
   ReadArray x(u);
   WriteArray y(Hu);

@@ -159,7 +159,7 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
   const LocalLayout<dim> L(grid);
   const double dx = grid.dx(), inv_dx = grid.inv_dx();
   const double Dinv = Kernel::inertia_inv * inv_dx * inv_dx;
-  const double* Fs = force.deformation ? force.deformation : P.F.data();
+  const double* Fs = P.F.data();
   double* const target = local + (with_inertia ? 0 : force.slot - 1);
   for (std::size_t p = begin; p < end; ++p) {
     // The stress first: it may call log/exp, and every SIMD register is caller-saved, so
@@ -251,7 +251,7 @@ void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
   const bool into_momentum = inertia_term && with_force && force.slot == 1;  // one sum per node value
   const LocalLayout<dim> L(grid);
   const double dx = grid.dx(), inv_dx = grid.inv_dx();
-  const double* Fs = force.deformation ? force.deformation : P.F.data();
+  const double* Fs = P.F.data();
   for (std::size_t p = begin; p < end; ++p) {
     const Box<dim, Kernel> box(&P.x[dim * p], grid, L);
     const Eigen::Map<const Vec<dim>> v(&P.v[dim * p]);

@@ -144,12 +144,12 @@ struct Setup {
   ImplicitProblem<dim> problem;
   std::vector<double> mass;
 
-  Setup(const std::vector<std::string>& overrides, double dt)
+  Setup(const std::vector<std::string>& overrides, double dt, double damping = 0.0)
       : scene(test::scene_from(dim == 2 ? thrown_2d : pressed_3d, with_explicit_start(overrides, dim))),
         sim(PETSC_COMM_WORLD, scene),
         boundaries(scene.domain, sim.grid(), scene.colliders),
         transfer{scene.physics.transfer, scene.physics.flip_blend},
-        in{sim.particles(), sim.materials(), transfer, boundaries, gravity(), 0.0, 0.0, dt, 1},
+        in{sim.particles(), sim.materials(), transfer, boundaries, gravity(), damping, 0.0, dt, 1},
         problem((advance(), sim.grid()), scene.implicit) {
     problem.begin_step(in);
     problem.set_dt(dt);
@@ -182,10 +182,11 @@ void expect_second_order(const std::function<double(double)>& remainder, double 
 }
 
 template <int dim = 2>
-void taylor_test(const std::string& model, std::vector<std::string> overrides, Transfer scheme = Transfer::mls) {
+void taylor_test(const std::string& model, std::vector<std::string> overrides, Transfer scheme = Transfer::mls,
+                 double damping = 0.0) {
   overrides.push_back("materials.m.model=\"" + model + "\"");
   overrides.push_back(std::string("physics.transfer=\"") + to_string(scheme) + "\"");
-  Setup<dim> s(overrides, 2e-3);
+  Setup<dim> s(overrides, 2e-3, damping);
   ASSERT_EQ(s.transfer.scheme, scheme);
   ImplicitProblem<dim>& P = s.problem;
   ::Vec v = P.create_vector(), u, w, g0, g1, Hu;
@@ -232,6 +233,12 @@ TEST(ImplicitTaylor, DruckerPrager) { taylor_test("drucker_prager", {}); }
 TEST(ImplicitTaylor, Fluid) { taylor_test("fluid", {"materials.m.bulk_modulus=1e5"}); }
 TEST(ImplicitTaylor, NeoHookeanAPIC) { taylor_test("neo_hookean", {}, Transfer::apic); }
 TEST(ImplicitTaylor, NeoHookeanPIC) { taylor_test("neo_hookean", {}, Transfer::pic); }
+// The damping term (1/2 c dt m |v|^2) and the explicit viscous force f0 (a linear term in E)
+// must enter E and its gradient alike.
+TEST(ImplicitTaylor, NeoHookeanDamped) { taylor_test("neo_hookean", {}, Transfer::mls, 5.0); }
+TEST(ImplicitTaylor, ViscousFluid) {
+  taylor_test("fluid", {"materials.m.bulk_modulus=1e5", "materials.m.viscosity=2.0"}, Transfer::apic);
+}
 TEST(ImplicitTaylor, NeoHookeanFLIP) { taylor_test("neo_hookean", {}, Transfer::flip); }
 TEST(ImplicitTaylor, NeoHookean3D) { taylor_test<3>("neo_hookean", {}); }
 TEST(ImplicitTaylor, Snow3D) { taylor_test<3>("snow", {"materials.m.youngs_modulus=1.4e5"}); }

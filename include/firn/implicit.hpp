@@ -91,8 +91,9 @@ class ImplicitProblem {
     double coefficient;
     Vec<dim> v_obstacle;
   };
-  /// Grid owned array <- v (slots 1..dim), then the ghosted array (gather).
-  const double* spread(::Vec v);
+  /// Grid owned array <- v (slots 1..dim; `free_part`: P v, the constrained components
+  /// zeroed), then the ghosted array (gather).
+  const double* spread(::Vec v, bool free_part = false);
   /// Scatter-add `stress_` as the force -sum_p V_p S_p q_ip into the owned array; returns it.
   const double* scatter_stress();
   void project(double* u) const;  // zero the constrained components

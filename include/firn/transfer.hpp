@@ -1,6 +1,7 @@
 // Particle <-> grid transfers, one template family (src/transfer.cpp):
 //   p2g_inertia   mass and momentum (with the scheme's affine term)
-//   p2g_force     the stress force of a given particle state (the particles' F or a trial F)
+//   p2g_force     the stress force alone: the models' Kirchhoff stress, or a given matrix per particle
+//                 (P2GForce::stress: the implicit update's P(F) F^nT and its differential)
 //   p2g_explicit  both in one pass, the force as a dt impulse: the explicit step's fused kernel
 //                 (the same template as the other two, instantiated with both terms)
 //   g2p           velocity, affine matrix, deformation gradient, return mapping, advection
@@ -51,8 +52,6 @@ enum class P2GTerms { inertia, force, inertia_and_force };
 struct P2GForce {
   double scale = 1;
   int slot = 1;
-  /// nmat doubles per particle to take tau from instead of the particles' F (a trial state); null: F.
-  const double* deformation = nullptr;
   /// nmat doubles per particle: the matrix to scatter in place of tau (the implicit update's
   /// P(F) F_n^T and its differential); null: the model's Kirchhoff stress. p2g_force only.
   const double* stress = nullptr;
