@@ -82,7 +82,17 @@ add_library(firn_core
   src/simulation.cpp
   src/run.cpp
   src/grid_output.cpp
+  src/checkpoint.cpp
 )
+# The code version a checkpoint records: the project version and, in a git clone, the commit
+# at configure time.
+execute_process(COMMAND git describe --always --dirty WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}
+                OUTPUT_VARIABLE FIRN_GIT_DESCRIBE OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+if(NOT FIRN_GIT_DESCRIBE)
+  set(FIRN_GIT_DESCRIBE "no git")
+endif()
+set_source_files_properties(src/checkpoint.cpp PROPERTIES
+  COMPILE_DEFINITIONS "FIRN_VERSION=\"${PROJECT_VERSION} (${FIRN_GIT_DESCRIBE})\"")
 target_include_directories(firn_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(firn_core PUBLIC firn_scene firn_io MPI::MPI_CXX PkgConfig::PETSc hdf5::hdf5
                                        Eigen3::Eigen)

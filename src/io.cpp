@@ -33,12 +33,14 @@
 
 #include "firn/check.hpp"
 #include "firn/collective.hpp"
+#include "hdf5_support.hpp"
 #include "xdmf.hpp"
 
 namespace firn {
 namespace {
 
 namespace fs = std::filesystem;
+using namespace firn::hdf5;  // NOLINT(google-build-using-namespace): the HDF5 helpers
 
 // ---------------------------------------------------------------------------------------
 // Collective steps of a write
@@ -56,195 +58,7 @@ void agree_on_signature(MPI_Comm comm, std::string& error, const std::string& si
   agree_or_throw(comm, error, file);
 }
 
-/// Collective, after the write under `tmp`: if any rank failed, the partial file goes and
-/// every rank throws; else the complete file gets its final name (rename is atomic, so
-/// readers never see a partial file under it).
-void publish(MPI_Comm comm, const std::string& write_error, const fs::path& tmp, const fs::path& final_path,
-             const std::string& file) {
-  const int rank = comm_rank(comm);
-  try {
-    agree_or_throw(comm, write_error, file);
-  } catch (...) {
-    if (rank == 0) std::remove(tmp.c_str());  // best effort: a partial file is useless
-    throw;
-  }
-  FIRN_MPI_IN(file, MPI_Barrier(comm));
-  run_on_root(comm, file, [&] {
-    if (std::rename(tmp.c_str(), final_path.c_str()) != 0) {
-      throw std::runtime_error(file + ": rename from " + tmp.string() + " failed: " + std::strerror(errno));
-    }
-  });
-}
 
-// ---------------------------------------------------------------------------------------
-// HDF5 helpers
-
-/// Silences HDF5's automatic error-stack printing for a scope; we report errors ourselves.
-class QuietHdf5 {
- public:
-  QuietHdf5() {
-    H5Eget_auto2(H5E_DEFAULT, &func_, &data_);
-    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
-  }
-  ~QuietHdf5() { H5Eset_auto2(H5E_DEFAULT, func_, data_); }
-  QuietHdf5(const QuietHdf5&) = delete;
-  QuietHdf5& operator=(const QuietHdf5&) = delete;
-
- private:
-  H5E_auto2_t func_ = nullptr;
-  void* data_ = nullptr;
-};
-
-/// The innermost entries of HDF5's error stack, for a readable message; clears the stack.
-std::string hdf5_error_details() {
-  struct Walk {
-    std::string text;
-    int count = 0;
-  } walk;
-  auto visit = [](unsigned, const H5E_error2_t* err, void* data) -> herr_t {
-    auto* w = static_cast<Walk*>(data);
-    if (w->count++ < 2 && err->desc != nullptr) {
-      w->text += w->text.empty() ? "" : "; ";
-      w->text += std::string(err->func_name ? err->func_name : "?") + ": " + err->desc;
-    }
-    return 0;
-  };
-  H5Ewalk2(H5E_DEFAULT, H5E_WALK_UPWARD, visit, &walk);
-  H5Eclear2(H5E_DEFAULT);
-  return walk.text.empty() ? std::string() : " (" + walk.text + ")";
-}
-
-/// Checks an HDF5 return value (hid_t or herr_t: negative means failure).
-template <class T>
-T h5(T rc, const char* call, const std::string& file) {
-  if (rc < 0) throw std::runtime_error(file + ": " + call + " failed" + hdf5_error_details());
-  return rc;
-}
-
-/// Owns an HDF5 identifier. close() reports failures (which matter for the file: that is
-/// when buffered data reach the disk); the destructor is the unwinding path and ignores them.
-class H5Id {
- public:
-  using Closer = herr_t (*)(hid_t);
-  H5Id(hid_t id, Closer closer) : id_(id), closer_(closer) {}
-  ~H5Id() {
-    if (id_ >= 0) closer_(id_);
-  }
-  H5Id(const H5Id&) = delete;
-  H5Id& operator=(const H5Id&) = delete;
-  hid_t get() const { return id_; }
-  /// Hand the id over (no close here).
-  hid_t release() {
-    const hid_t id = id_;
-    id_ = -1;
-    return id;
-  }
-  void close(const char* call, const std::string& file) {
-    const hid_t id = id_;
-    id_ = -1;
-    h5(closer_(id), call, file);
-  }
-
- private:
-  hid_t id_;
-  Closer closer_;
-};
-
-hid_t native_type(ParticleField::Type type) {
-  switch (type) {
-    case ParticleField::Type::f64: return H5T_NATIVE_DOUBLE;
-    case ParticleField::Type::i32: return H5T_NATIVE_INT32;
-    case ParticleField::Type::u64: return H5T_NATIVE_UINT64;
-  }
-  throw std::logic_error("unknown ParticleField::Type");
-}
-
-/// This rank's rows [offset, offset + n_local) of a dataset with n_total rows.
-struct Slab {
-  hsize_t offset = 0, n_local = 0, n_total = 0;
-};
-
-/// Creates /group/name of extents `dims` and writes this rank's box [start, start + count)
-/// (a contiguous C-order buffer at `data`) with the collective transfer list `dxpl`. Every
-/// rank must call it, also those with an empty box, which select nothing in both dataspaces:
-/// collective I/O needs every rank in H5Dwrite. `what` names the dataset in messages.
-void write_hyperslab(hid_t group, hid_t dxpl, const std::string& what, const std::string& name,
-                     hid_t type, const std::vector<hsize_t>& dims,
-                     const std::vector<hsize_t>& start, const std::vector<hsize_t>& count,
-                     const void* data) {
-  const int rank = static_cast<int>(dims.size());
-  H5Id file_space(h5(H5Screate_simple(rank, dims.data(), nullptr), "H5Screate_simple", what),
-                  H5Sclose);
-  H5Id dataset(h5(H5Dcreate2(group, name.c_str(), type, file_space.get(), H5P_DEFAULT,
-                             H5P_DEFAULT, H5P_DEFAULT),
-                  "H5Dcreate2", what),
-               H5Dclose);
-  H5Id mem_space(h5(H5Screate_simple(rank, count.data(), nullptr), "H5Screate_simple", what),
-                 H5Sclose);
-  hsize_t local = 1, total = 1;
-  for (int d = 0; d < rank; ++d) {
-    local *= count[d];
-    total *= dims[d];
-  }
-  if (local > 0) {
-    h5(H5Sselect_hyperslab(file_space.get(), H5S_SELECT_SET, start.data(), nullptr,
-                           count.data(), nullptr),
-       "H5Sselect_hyperslab", what);
-  } else {
-    h5(H5Sselect_none(file_space.get()), "H5Sselect_none", what);
-    h5(H5Sselect_none(mem_space.get()), "H5Sselect_none", what);
-  }
-  // A dataset with no elements at all has no storage: H5Dwrite would fail on its undefined
-  // address. dims are the same on every rank, so all skip it together.
-  if (total == 0) {
-    dataset.close("H5Dclose", what);
-    return;
-  }
-  // An empty local array may have a null data(); HDF5 wants a buffer even for no elements.
-  static const double dummy = 0;
-  const void* buffer = data != nullptr ? data : &dummy;
-  h5(H5Dwrite(dataset.get(), type, mem_space.get(), file_space.get(), dxpl, buffer), "H5Dwrite",
-     what);
-  dataset.close("H5Dclose", what);
-}
-
-/// Creates /group/name of shape (n_total, shape...) and writes this rank's slab of rows.
-void write_dataset(hid_t group, hid_t dxpl, const std::string& file, const std::string& name,
-                   hid_t type, const std::vector<unsigned long long>& shape, const Slab& slab,
-                   const void* data) {
-  std::vector<hsize_t> dims{slab.n_total}, local{slab.n_local}, start{slab.offset};
-  for (auto extent : shape) {
-    dims.push_back(extent);
-    local.push_back(extent);
-    start.push_back(0);
-  }
-  write_hyperslab(group, dxpl, file + ":/particles/" + name, name, type, dims, start, local,
-                  data);
-}
-
-/// Scalar attribute on `object`; collective in parallel HDF5 (same value on every rank).
-void write_attribute(hid_t object, const char* name, hid_t type, const void* value,
-                     const std::string& file) {
-  const std::string what = file + ": attribute " + name;
-  H5Id space(h5(H5Screate(H5S_SCALAR), "H5Screate", what), H5Sclose);
-  H5Id attribute(h5(H5Acreate2(object, name, type, space.get(), H5P_DEFAULT, H5P_DEFAULT),
-                    "H5Acreate2", what),
-                 H5Aclose);
-  h5(H5Awrite(attribute.get(), type, value), "H5Awrite", what);
-  attribute.close("H5Aclose", what);
-}
-
-/// 1-D array attribute of `n` values on `object`; collective like write_attribute.
-void write_array_attribute(hid_t object, const char* name, hid_t type, hsize_t n,
-                           const void* values, const std::string& file) {
-  const std::string what = file + ": attribute " + name;
-  H5Id space(h5(H5Screate_simple(1, &n, nullptr), "H5Screate_simple", what), H5Sclose);
-  H5Id attribute(h5(H5Acreate2(object, name, type, space.get(), H5P_DEFAULT, H5P_DEFAULT),
-                    "H5Acreate2", what),
-                 H5Aclose);
-  h5(H5Awrite(attribute.get(), type, values), "H5Awrite", what);
-  attribute.close("H5Aclose", what);
-}
 
 // ---------------------------------------------------------------------------------------
 // Frame contents and validation
@@ -393,34 +207,6 @@ bool on_pseudo_filesystem(const std::string& path) {
 #endif
 }
 
-/// A file access list for MPI-IO on `comm`, and a transfer list for collective writes.
-hid_t mpio_access(MPI_Comm comm, const std::string& file) {
-  H5Id fapl(h5(H5Pcreate(H5P_FILE_ACCESS), "H5Pcreate(FILE_ACCESS)", file), H5Pclose);
-  h5(H5Pset_fapl_mpio(fapl.get(), comm, MPI_INFO_NULL), "H5Pset_fapl_mpio", file);
-  return fapl.release();
-}
-hid_t collective_transfer(const std::string& file) {
-  H5Id dxpl(h5(H5Pcreate(H5P_DATASET_XFER), "H5Pcreate(DATASET_XFER)", file), H5Pclose);
-  h5(H5Pset_dxpl_mpio(dxpl.get(), H5FD_MPIO_COLLECTIVE), "H5Pset_dxpl_mpio", file);
-  return dxpl.release();
-}
-
-/// Collective: a new HDF5 file at `path` for collective MPI-IO writes, with the root attributes
-/// every frame file has (time, step, dim). Members close in reverse order: the file first.
-struct CollectiveFile {
-  H5Id fapl, dxpl, file;
-  CollectiveFile(MPI_Comm comm, const std::string& path, const std::string& name, long step, double time,
-                 int dim)
-      : fapl(mpio_access(comm, name), H5Pclose),
-        dxpl(collective_transfer(name), H5Pclose),
-        file(h5(H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl.get()), "H5Fcreate", path), H5Fclose) {
-    const std::int64_t step64 = step;
-    const std::int32_t dim32 = dim;
-    write_attribute(file.get(), "time", H5T_NATIVE_DOUBLE, &time, name);
-    write_attribute(file.get(), "step", H5T_NATIVE_INT64, &step64, name);
-    write_attribute(file.get(), "dim", H5T_NATIVE_INT32, &dim32, name);
-  }
-};
 
 /// Collective: writes one complete frame file at `path` (`file` names it in messages).
 void write_frame_file(MPI_Comm comm, int dim, const std::string& path, const std::string& file,
@@ -439,13 +225,13 @@ void write_frame_file(MPI_Comm comm, int dim, const std::string& path, const std
                 "H5Gcreate2(/particles)", file),
              H5Gclose);
   for (const auto& f : fields) {
-    write_dataset(group.get(), out.dxpl.get(), file, f.name, native_type(f.type), f.shape, slab,
+    write_dataset(group.get(), out.dxpl.get(), file + ":/particles/", f.name, native_type(f.type), f.shape, slab,
                   f.data);
   }
   // Polyvertex connectivity 0..N-1: ParaView's readers draw no points without it.
   std::vector<std::int64_t> connectivity(slab.n_local);
   std::iota(connectivity.begin(), connectivity.end(), static_cast<std::int64_t>(slab.offset));
-  write_dataset(group.get(), out.dxpl.get(), file, kConnectivity, H5T_NATIVE_INT64, {}, slab,
+  write_dataset(group.get(), out.dxpl.get(), file + ":/particles/", kConnectivity, H5T_NATIVE_INT64, {}, slab,
                 connectivity.data());
   group.close("H5Gclose", file);
   out.file.close("H5Fclose", file);
@@ -565,18 +351,6 @@ std::string diagnostics_header(int dim, const std::vector<std::string>& extra_co
   return header;
 }
 
-/// Reads the attribute `name` of `object`, which must hold `count` values, as `type`.
-void read_attribute(hid_t object, const char* name, hid_t type, hssize_t count, void* values,
-                    const std::string& file) {
-  const std::string what = file + ": attribute " + name;
-  H5Id attribute(h5(H5Aopen(object, name, H5P_DEFAULT), "H5Aopen", what), H5Aclose);
-  H5Id space(h5(H5Aget_space(attribute.get()), "H5Aget_space", what), H5Sclose);
-  const hssize_t n = h5(H5Sget_simple_extent_npoints(space.get()), "H5Sget_simple_extent_npoints", what);
-  if (n != count) {
-    throw std::runtime_error(what + ": " + std::to_string(n) + " values, expected " + std::to_string(count));
-  }
-  h5(H5Aread(attribute.get(), type, values), "H5Aread", what);
-}
 
 /// The root attributes every frame file has; checks dim against the Output's.
 struct FrameAttributes {
@@ -881,6 +655,24 @@ bool output_file(const std::string& name, int* frame) {
   return name == "particles.xmf" || name == "grid.xmf" || name == "particles.xmf.tmp" || name == "grid.xmf.tmp";
 }
 
+/// A checkpoint file (checkpoint.hpp) or a left-over temporary of one: the step in its name
+/// goes to `step` (-1 for a temporary).
+bool checkpoint_file(const std::string& name, long* step) {
+  *step = -1;
+  const std::string prefix = "checkpoint_";
+  if (name.rfind(prefix, 0) != 0) return false;
+  for (const std::string suffix : {".h5", ".h5.tmp"}) {
+    if (name.size() < prefix.size() + 6 + suffix.size() || name.size() > prefix.size() + 18 + suffix.size() ||
+        name.compare(name.size() - suffix.size(), suffix.size(), suffix) != 0)
+      continue;
+    const std::string digits = name.substr(prefix.size(), name.size() - prefix.size() - suffix.size());
+    if (digits.find_first_not_of("0123456789") != std::string::npos) continue;
+    if (suffix == ".h5") *step = std::stol(digits);
+    return true;
+  }
+  return false;
+}
+
 }  // namespace
 
 Output::Output(MPI_Comm comm, std::string directory, int dim, std::vector<std::string> extra_columns)
@@ -893,9 +685,12 @@ Output::Output(MPI_Comm comm, std::string directory, int dim, std::vector<std::s
     if (ec) throw std::runtime_error(context + ": cannot create: " + ec.message());
     // A new run owns the directory's frames: remove an earlier run's, so that no stale,
     // higher-numbered frame is left next to this run's (other files are left alone).
+    // Its checkpoints go too: they belong to the earlier run.
     for (const auto& entry : fs::directory_iterator(directory_, ec)) {
       int frame = -1;
-      if (output_file(entry.path().filename().string(), &frame)) fs::remove(entry.path(), ec);
+      long step = -1;
+      const std::string name = entry.path().filename().string();
+      if (output_file(name, &frame) || checkpoint_file(name, &step)) fs::remove(entry.path(), ec);
     }
     const fs::path csv = fs::path(directory_) / "diagnostics.csv";
     diagnostics_.open(csv, std::ios::trunc);
@@ -991,6 +786,13 @@ void Output::resume_on_root(const Resume& resume) {
   for (const auto& entry : fs::directory_iterator(dir, ec)) {
     const std::string name = entry.path().filename().string();
     int frame = -1;
+    long step = -1;
+    if (checkpoint_file(name, &step)) {
+      // Temporaries, and checkpoints of steps after the one resumed from (a later future of
+      // the run, abandoned by restarting from an earlier checkpoint) go.
+      if (step < 0 || step > resume.last_step) stale.push_back(entry.path());
+      continue;
+    }
     if (!output_file(name, &frame) || name == "particles.xmf" || name == "grid.xmf") continue;
     if (frame < 0 || frame >= resume.frames_kept) {
       stale.push_back(entry.path());  // a later frame, or a temporary
@@ -1024,7 +826,8 @@ void Output::resume_on_root(const Resume& resume) {
     check_step(path, grid_frames.back().attributes.step);
   }
   const fs::path csv = dir / "diagnostics.csv";
-  const std::string diagnostics = kept_diagnostics(csv, dim_, extra_columns_, resume.last_step);
+  const std::string diagnostics = kept_diagnostics(
+      csv, dim_, extra_columns_, resume.rows_through >= 0 ? std::min(resume.rows_through, resume.last_step) : resume.last_step);
 
   // 2. Drop what the stopped run wrote after the checkpoint, then rewrite the indexes and
   //    diagnostics.csv (each atomically) to hold just what stays.

@@ -6,6 +6,8 @@
 #include <petscsys.h>
 
 #include <cerrno>
+#include <cmath>
+#include <cstdlib>
 #include <cstdio>
 #include <cstring>
 #include <fstream>
@@ -24,10 +26,14 @@
 namespace {
 
 const char* usage =
-    "usage: firn SCENE.toml [--set KEY=VALUE]... [--output DIR] [--check] [PETSc options]\n"
+    "usage: firn SCENE.toml [--set KEY=VALUE]... [--output DIR] [--restart latest|auto|FILE]\n"
+    "            [--max-wall SECONDS] [--check] [PETSc options]\n"
     "  --set KEY=VALUE  override a scene key with a TOML value (e.g. --set time.end=0.2,\n"
     "                   --set bodies.0.upper=[0.2,0.4]); validated like the file\n"
     "  --output DIR     write output to DIR (same as --set output.directory=\"DIR\")\n"
+    "  --restart WHICH  continue from a checkpoint in the output directory: latest (the newest),\n"
+    "                   auto (the newest if there is one, else start afresh) or a FILE\n"
+    "  --max-wall S     stop with a checkpoint (exit 4) before S wall seconds have passed\n"
     "  --check          validate the scene, print particles, grid, memory and first dt, exit\n"
     "  -OPTION [VALUE]  PETSc options, e.g. -log_view; an unknown option is an error\n";
 
@@ -35,6 +41,8 @@ struct Arguments {
   std::string scene;
   std::vector<std::string> overrides;
   std::string output;
+  std::string restart;
+  std::string max_wall;
   bool check = false, help = false;
   std::vector<std::string> petsc;  // argv[0] and PETSc's options, for PetscInitialize
   std::string error;
@@ -61,8 +69,13 @@ Arguments parse_arguments(int argc, char** argv) {
       a.overrides.push_back(value("--set"));
     } else if (arg.rfind("--output", 0) == 0 && (arg.size() == 8 || arg[8] == '=')) {
       a.output = value("--output");
+    } else if (arg.rfind("--restart", 0) == 0 && (arg.size() == 9 || arg[9] == '=')) {
+      a.restart = value("--restart");
+      if (a.restart.empty() && a.error.empty()) a.error = "--restart needs latest, auto or a checkpoint file";
+    } else if (arg.rfind("--max-wall", 0) == 0 && (arg.size() == 10 || arg[10] == '=')) {
+      a.max_wall = value("--max-wall");
     } else if (arg.rfind("--", 0) == 0) {
-      a.error = "unknown flag " + arg + " (allowed: --set, --output, --check, --help)";
+      a.error = "unknown flag " + arg + " (allowed: --set, --output, --restart, --max-wall, --check, --help)";
     } else if (arg.size() > 1 && arg[0] == '-') {
       a.petsc.push_back(arg);
       if (i + 1 < argc && argv[i + 1][0] != '-') a.petsc.push_back(argv[++i]);
@@ -74,6 +87,16 @@ Arguments parse_arguments(int argc, char** argv) {
   }
   if (a.scene.empty() && !a.help && a.error.empty()) a.error = "no scene file given";
   return a;
+}
+
+/// A positive number of seconds for `flag`, or SceneError.
+double parse_seconds(const std::string& flag, const std::string& text) {
+  char* end = nullptr;
+  errno = 0;
+  const double x = std::strtod(text.c_str(), &end);
+  if (text.empty() || *end != '\0' || errno != 0 || !(x > 0) || !std::isfinite(x))
+    throw firn::SceneError(flag + " " + text + ": not a number of seconds (allowed: a positive number, e.g. 3600)");
+  return x;
 }
 
 /// Options PETSc reads only at PetscFinalize (so they look unused while the run is set up).
@@ -135,7 +158,8 @@ int main(int argc, char** argv) {
       if (!args.error.empty()) throw firn::SceneError(args.error + "\n" + usage);
       if (!args.output.empty()) args.overrides.push_back("output.directory=\"" + args.output + "\"");
       const std::string text = read_scene_file(comm, args.scene);
-      const firn::Scene scene = firn::parse_scene(text, args.scene, args.overrides);
+      firn::Scene scene = firn::parse_scene(text, args.scene, args.overrides);
+      if (!args.max_wall.empty()) scene.time.max_wall_seconds = parse_seconds("--max-wall", args.max_wall);
       if (scene.output.enabled) {
         // Rank 0 checks (creating nothing: bad input must leave no trace); all ranks agree.
         firn::run_on_root<firn::SceneError>(comm, "output directory",
@@ -144,6 +168,7 @@ int main(int argc, char** argv) {
       firn::install_stop_handlers();
       firn::RunOptions options;
       options.check_only = args.check;
+      options.restart = args.restart;
       options.after_setup = check_unused_options;
       status = firn::run_scene(comm, scene, options);
     }

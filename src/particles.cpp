@@ -7,7 +7,7 @@ namespace firn {
 
 template <int dim>
 void Particles<dim>::reserve(std::size_t n) {
-  for_each_field([n](auto& field, int width) { field.reserve(width * n); });
+  for_each_field([n](const char*, auto& field, int width) { field.reserve(width * n); });
 }
 
 template <int dim>
@@ -20,7 +20,7 @@ void Particles<dim>::make_room(std::size_t more) {
 
 template <int dim>
 void Particles<dim>::resize(std::size_t n) {
-  for_each_field([n](auto& field, int width) { field.resize(width * n); });
+  for_each_field([n](const char*, auto& field, int width) { field.resize(width * n); });
 }
 
 template <int dim>
@@ -66,7 +66,7 @@ void Particles<dim>::remove_if(const std::vector<char>& flag) {
 
 template <int dim>
 void Particles<dim>::copy(std::size_t from, std::size_t to) {
-  for_each_field([=](auto& field, int width) { move_slot(field, width, from, to); });
+  for_each_field([=](const char*, auto& field, int width) { move_slot(field, width, from, to); });
 }
 
 template <int dim>

@@ -4,8 +4,13 @@
 
 #include <cstdio>
 #include <memory>
+#include <optional>
+#include <set>
+#include <sstream>
 
 #include "firn/check.hpp"
+#include "firn/checkpoint.hpp"
+#include "firn/collective.hpp"
 #include "firn/simulation.hpp"
 
 namespace firn {
@@ -35,12 +40,105 @@ void print_check_report(const Simulation<dim>& sim, const Totals& t0) {
   std::printf("first dt %.6e s (%s)\n", sim.stable_dt(), scene.time.dt ? "fixed" : "cfl");
 }
 
+/// "path = value" lines that are in `a` but not in `b`, by path: the physics keys a restart
+/// would change, for the message.
+std::string differing_keys(const std::string& checkpoint, const std::string& scene) {
+  auto lines = [](const std::string& text) {
+    std::set<std::string> out;
+    std::istringstream in(text);
+    for (std::string line; std::getline(in, line);) out.insert(line);
+    return out;
+  };
+  const std::set<std::string> a = lines(checkpoint), b = lines(scene);
+  auto key = [](const std::string& line) { return line.substr(0, line.find(" = ")); };
+  auto value_in = [&](const std::set<std::string>& set, const std::string& k) -> std::string {
+    for (const std::string& line : set)
+      if (key(line) == k) return line.substr(k.size() + 3);
+    return "(absent)";
+  };
+  std::set<std::string> keys;
+  for (const std::string& line : a)
+    if (!b.count(line)) keys.insert(key(line));
+  for (const std::string& line : b)
+    if (!a.count(line)) keys.insert(key(line));
+  std::string text;
+  int shown = 0;
+  for (const std::string& k : keys) {
+    if (shown++ == 5) {
+      text += "; and " + std::to_string(keys.size() - 5) + " more";
+      break;
+    }
+    text += (text.empty() ? "" : "; ") + k + ": " + value_in(a, k) + " in the checkpoint, " + value_in(b, k) +
+            " in the scene";
+  }
+  return text;
+}
+
+/// --restart: the checkpoint to continue from (checked against the scene), or none ("auto"
+/// in a directory without checkpoints). Collective; bad input throws SceneError everywhere.
+std::optional<CheckpointHeader> find_restart(MPI_Comm comm, const Scene& scene, const std::string& restart) {
+  if (restart.empty()) return std::nullopt;
+  std::string path = restart;
+  const std::string& directory = scene.output.directory;
+  if (restart == "latest" || restart == "auto") {
+    if (!scene.output.enabled)
+      throw SceneError("--restart " + restart + ": output.enabled = false, so there is no output directory to continue");
+    path = latest_checkpoint(comm, directory);
+    if (path.empty() && restart == "latest")
+      throw SceneError("--restart latest: no checkpoint in " + directory + " (use --restart auto to start afresh then)");
+    if (path.empty()) {
+      if (comm_rank(comm, "restart") == 0) std::printf("restart: no checkpoint in %s, starting at step 0\n", directory.c_str());
+      return std::nullopt;
+    }
+  }
+  CheckpointHeader header = read_checkpoint_header(comm, path);
+  if (header.dim != scene.domain.dim)
+    throw SceneError(path + ": a " + std::to_string(header.dim) + "-D checkpoint, the scene " + scene.file + " is " +
+                     std::to_string(scene.domain.dim) + "-D");
+  if (header.physics_keys != scene.physics_keys)
+    throw SceneError(path + ": written by a run of another scene: " + differing_keys(header.physics_keys, scene.physics_keys) +
+                     " (only time.end, time.max_wall_seconds and [output] may change on a restart)");
+  if (header.state.time >= scene.time.end * (1 - 1e-12))
+    throw SceneError(path + ": at time " + std::to_string(header.state.time) + " s, not before time.end = " +
+                     std::to_string(scene.time.end) + " s: nothing to continue (raise time.end)");
+  return header;
+}
+
+/// Continues `sim` from the checkpoint: its particles (each rank's own on the same number of
+/// ranks, else even slabs moved to their owners) and its run state.
+template <int dim>
+void restore_from(Simulation<dim>& sim, MPI_Comm comm, const CheckpointHeader& header) {
+  int size = 1, rank = 0;
+  FIRN_MPI(MPI_Comm_size(comm, &size));
+  FIRN_MPI(MPI_Comm_rank(comm, &rank));
+  const bool same_ranks = header.ranks() == size;
+  Particles<dim> particles = read_checkpoint_particles<dim>(comm, header, same_ranks);
+  std::string bad;
+  for (std::size_t p = 0; p < particles.size() && bad.empty(); ++p)
+    if (particles.material[p] < 0 || std::size_t(particles.material[p]) >= sim.materials().size())
+      bad = header.path + ":/particles/material: index " + std::to_string(particles.material[p]) + " of particle id " +
+            std::to_string(particles.id[p]) + " is not one of the scene's " + std::to_string(sim.materials().size()) +
+            " materials";
+  agree_or_throw<SceneError>(comm, bad, header.path);
+  typename Grid<dim>::Ranges ranges;
+  if (same_ranks)
+    for (int d = 0; d < 3; ++d) ranges[d].assign(header.ranges[d].begin(), header.ranges[d].end());
+  RunState state = header.state;  // its throughput counters are totals: rank 0 carries them on
+  if (rank != 0) state.particle_steps = 0;
+  sim.restore(state, std::move(particles), ranges);
+  if (rank == 0)
+    std::printf("restart: from %s (step %ld, time %.9g s, %llu particles, written on %d rank(s))\n", header.path.c_str(),
+                header.step, header.time, header.particles, header.ranks());
+}
+
 /// Set up, then --check or the run with its summary line (rank 0).
 template <int dim>
 int run_dim(MPI_Comm comm, const Scene& scene, const RunOptions& options) {
   int rank = 0;
   FIRN_MPI(MPI_Comm_rank(comm, &rank));
-  Simulation<dim> sim(comm, scene);
+  const std::optional<CheckpointHeader> from = find_restart(comm, scene, options.restart);
+  Simulation<dim> sim(comm, scene, from ? Simulation<dim>::Seeding::none : Simulation<dim>::Seeding::lattice);
+  if (from) restore_from(sim, comm, *from);
   const Totals t0 = sim.totals();
   if (options.after_setup) options.after_setup();
   if (options.check_only) {
@@ -49,7 +147,20 @@ int run_dim(MPI_Comm comm, const Scene& scene, const RunOptions& options) {
   }
   std::unique_ptr<Output> out;
   if (scene.output.enabled) {
-    out = std::make_unique<Output>(comm, scene.output.directory, dim, sim.diagnostics_columns());
+    if (from) {
+      // The frames and rows up to the checkpoint stay; what the stopped run wrote after it goes.
+      // Output checks all of it before it changes anything, and every rank fails alike.
+      const RunState& state = sim.state();
+      try {
+        out = std::make_unique<Output>(comm, scene.output.directory, dim,
+                                       Output::Resume{state.frame, state.step, state.diagnostics_step},
+                                       sim.diagnostics_columns());
+      } catch (const std::runtime_error& e) {
+        throw SceneError(std::string(e.what()) + " (continuing the output of " + from->path + ")");
+      }
+    } else {
+      out = std::make_unique<Output>(comm, scene.output.directory, dim, sim.diagnostics_columns());
+    }
     out->write_text("scene.toml", scene.text);  // exactly what ran, --set overrides included
   }
   sim.run(out.get());

@@ -23,6 +23,8 @@ void for_each_field(State& s, F&& f) {
   f("frame_written", s.frame_written);
   f("stepping_seconds", s.stepping_seconds);
   f("particle_steps", s.particle_steps);
+  f("diagnostics_step", s.diagnostics_step);
+  f("pending_diagnostics", s.pending_diagnostics);
 }
 
 std::string format(double x) {
@@ -33,6 +35,11 @@ std::string format(double x) {
 std::string format(long x) { return std::to_string(x); }
 std::string format(int x) { return std::to_string(x); }
 std::string format(bool x) { return x ? "true" : "false"; }
+std::string format(const std::vector<double>& x) {  // space-separated, possibly empty
+  std::string out;
+  for (double v : x) out += (out.empty() ? "" : " ") + format(v);
+  return out;
+}
 
 bool parse(const std::string& text, double& x) {
   errno = 0;
@@ -50,6 +57,17 @@ bool parse(const std::string& text, int& x) {
   long v = 0;
   if (!parse(text, v) || v < -2147483647L - 1 || v > 2147483647L) return false;
   x = int(v);
+  return true;
+}
+bool parse(const std::string& text, std::vector<double>& x) {
+  x.clear();
+  std::istringstream in(text);
+  std::string word;
+  while (in >> word) {
+    double v = 0;
+    if (!parse(word, v)) return false;
+    x.push_back(v);
+  }
   return true;
 }
 bool parse(const std::string& text, bool& x) {
@@ -78,7 +96,7 @@ RunState read_run_state(const std::string& text, const std::string& source) {
     const std::string where = source + ":" + std::to_string(number) + ": ";
     const std::size_t eq = line.find(" = ");
     if (eq == std::string::npos) throw std::runtime_error(where + "expected KEY = VALUE, found \"" + line + "\"");
-    const std::string key = line.substr(0, eq), value = line.substr(eq + 3);
+    const std::string key = line.substr(0, eq), value = line.substr(eq + 3);  // may be empty (a list)
     bool known = false;
     for_each_field(state, [&](const char* name, auto& field) {
       if (key != name) return;

@@ -12,6 +12,7 @@
 #include <cerrno>
 #include <climits>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -166,7 +167,7 @@ DomainSpec read_domain(const TomlReader& c, const toml::table& t) {
 
 TimeSpec read_time(const TomlReader& c, const toml::table& t) {
   const std::string p = "time";
-  c.check_keys(t, p, {"end", "cfl", "dt_max", "dt", "integrator"});
+  c.check_keys(t, p, {"end", "cfl", "dt_max", "dt", "integrator", "max_wall_seconds"});
   TimeSpec s;
   s.end = c.number(t, "end", p, std::nullopt, positive());
   s.cfl = c.number(t, "cfl", p, 0.4, Range{0, 1, false, true});
@@ -181,6 +182,7 @@ TimeSpec read_time(const TomlReader& c, const toml::table& t) {
   s.integrator = c.choice(t, "integrator", p,
                           {TimeIntegrator::explicit_euler, TimeIntegrator::implicit_euler},
                           std::optional<TimeIntegrator>(TimeIntegrator::explicit_euler));
+  s.max_wall_seconds = c.number(t, "max_wall_seconds", p, 0.0, non_negative());
   return s;
 }
 
@@ -221,7 +223,9 @@ PhysicsSpec read_physics(const TomlReader& c, const toml::table& t, int dim) {
 
 OutputSpec read_output(const TomlReader& c, const toml::table& t) {
   const std::string p = "output";
-  c.check_keys(t, p, {"directory", "interval", "grid", "diagnostics_interval", "progress_seconds", "enabled"});
+  c.check_keys(t, p,
+               {"directory", "interval", "grid", "diagnostics_interval", "progress_seconds", "enabled",
+                "checkpoint_interval", "checkpoint_wall_interval", "checkpoints_kept"});
   OutputSpec o;
   o.directory = c.string(t, "directory", p, std::string("out"));
   if (o.directory.empty()) c.fail(t.get("directory"), "output.directory", "\"\" is empty (allowed: a directory path)");
@@ -230,7 +234,30 @@ OutputSpec read_output(const TomlReader& c, const toml::table& t) {
   o.enabled = c.boolean(t, "enabled", p, true);
   o.diagnostics_interval = c.small_integer(t, "diagnostics_interval", p, 1, Range{1, inf});
   o.progress_seconds = c.number(t, "progress_seconds", p, 5.0, positive());
+  o.checkpoint_interval = c.number(t, "checkpoint_interval", p, o.checkpoint_interval, non_negative());
+  o.checkpoint_wall_interval = c.number(t, "checkpoint_wall_interval", p, o.checkpoint_wall_interval, non_negative());
+  o.checkpoints_kept = c.small_integer(t, "checkpoints_kept", p, o.checkpoints_kept, Range{1, inf});
   return o;
+}
+
+/// Scene::physics_keys' lines for `node` at `path` (tables in key order, arrays by index),
+/// numbers exact (%.17g), skipping what a restart may change.
+void physics_key_lines(const toml::node& node, const std::string& path, std::string& out) {
+  if (path == "output" || path == "time.end" || path == "time.max_wall_seconds") return;
+  if (const toml::table* t = node.as_table()) {
+    for (const auto& [key, value] : *t) physics_key_lines(value, join(path, key.str()), out);
+  } else if (const toml::array* a = node.as_array()) {
+    if (a->empty()) out += path + " = []\n";
+    for (std::size_t i = 0; i < a->size(); ++i) physics_key_lines(*a->get(i), join(path, std::to_string(i)), out);
+  } else if (node.is_number()) {
+    char text[40];
+    std::snprintf(text, sizeof text, "%.17g", node.value<double>().value_or(0.0));
+    out += path + " = " + text + "\n";
+  } else if (const auto* str = node.as_string()) {
+    out += path + " = \"" + str->get() + "\"\n";
+  } else {
+    out += path + " = " + show(node) + "\n";
+  }
 }
 
 }  // namespace
@@ -263,6 +290,10 @@ Scene parse_scene(const std::string& text, const std::string& file,
   s.colliders = read_colliders(c, s.domain.dim);
   const toml::table* output = c.table(doc, "output", "", false);
   s.output = read_output(c, output ? *output : empty);
+  physics_key_lines(doc, "", s.physics_keys);
+  s.physics_keys += "materials (in index order) =";
+  for (const MaterialSpec& m : s.materials) s.physics_keys += " " + m.name;
+  s.physics_keys += "\n";
   return s;
 }
 

@@ -6,6 +6,7 @@
 #include <cstdio>
 
 #include "firn/check.hpp"
+#include "firn/checkpoint.hpp"
 #include "firn/frames.hpp"
 #include "firn/layout.hpp"
 #include "firn/seeding.hpp"
@@ -86,6 +87,24 @@ void Simulation<dim>::rebalance_if_needed() {
 }
 
 template <int dim>
+void Simulation<dim>::restore(const RunState& state, Particles<dim> particles,
+                              const typename Grid<dim>::Ranges& ranges) {
+  if (particles.state_width != particles_.state_width)
+    throw std::logic_error("Simulation::restore: particles with another state width");
+  particles_ = std::move(particles);
+  typename Grid<dim>::Ranges split = ranges;
+  if (split[0].empty() && scene_.domain.balance == Balance::particles && size_ > 1) {
+    split = particle_balanced_ranges<dim>(*grid_, [&](auto&& visit) {
+      for (std::size_t p = 0; p < particles_.size(); ++p) visit(&particles_.x[dim * p]);
+    });
+  }
+  if (!split[0].empty() && split != grid_->ranges()) build_grid(split);
+  move_to_owners<dim>(particles_, *grid_);  // on the checkpoint's split nobody moves
+  if (ranges[0].empty()) sort_particles<dim>(particles_, *grid_, materials_.size());
+  state_ = state;
+}
+
+template <int dim>
 double Simulation<dim>::stable_dt() const {
   // Explicit: cfl dx / (max speed + wave speed); implicit: max_wave_speed_ is 0.
   if (scene_.time.dt) return *scene_.time.dt;
@@ -143,21 +162,28 @@ void Simulation<dim>::step(double dt) {
     // One reduction per step: the fastest particle (for the next dt), whether any blew up,
     // whether any rank was asked to stop (SIGTERM at a job's wall-time limit), and whether
     // rank 0 wants a progress line (which then sums the particle counts).
-    double mine[4] = {report.max_speed, report.bad_particle == G2PReport::none ? 0.0 : 1.0,
-                      stop_signal() ? 1.0 : 0.0, progress_wanted_ ? 1.0 : 0.0};
-    double all[4];
-    FIRN_MPI(MPI_Allreduce(mine, all, 4, MPI_DOUBLE, MPI_MAX, comm_));
+    // So do rank 0's clock's wishes: a checkpoint (output.checkpoint_wall_interval) and a stop
+    // before the wall-time budget runs out.
+    signal_for_tests(steps + 1, rank_);
+    double mine[6] = {report.max_speed, report.bad_particle == G2PReport::none ? 0.0 : 1.0,
+                      stop_signal() ? 1.0 : 0.0, progress_wanted_ ? 1.0 : 0.0,
+                      checkpoint_wanted_ ? 1.0 : 0.0, budget_wanted_ ? 1.0 : 0.0};
+    double all[6];
+    FIRN_MPI(MPI_Allreduce(mine, all, 6, MPI_DOUBLE, MPI_MAX, comm_));
     if (all[1] > 0) report_failure(report.bad_particle, report.problem, dt);
     state_.max_speed = all[0];
     stop_requested_ = all[2] > 0;
     progress_agreed_ = all[3] > 0;
+    checkpoint_agreed_ = all[4] > 0;
+    budget_agreed_ = all[5] > 0;
     migrator_->migrate(particles_, leavers_);
   }
   state_.time += dt;
   state_.dt = dt;
   ++state_.step;
   state_.frame_written = false;
-  state_.stepping_seconds += std::chrono::duration<double>(Clock::now() - t0).count();
+  step_seconds_ = std::chrono::duration<double>(Clock::now() - t0).count();
+  state_.stepping_seconds += step_seconds_;
   state_.particle_steps += double(particles_.size());
 }
 
@@ -196,10 +222,38 @@ DiagnosticsRow Simulation<dim>::diagnostics_row(double dt) const {
 
 template <int dim>
 void Simulation<dim>::write_frame(Output& out) {
+  const double t0 = wall_seconds();
   firn::write_frame<dim>(out, {particles_, materials_, transfer_, *grid_, scene_.output.grid}, state_.frame,
                          state_.step, state_.time);
   ++state_.frame;
   state_.frame_written = true;
+  frame_seconds_ = wall_seconds() - t0;
+}
+
+template <int dim>
+std::string Simulation<dim>::checkpoint(Output& out) {
+  static const PetscLogEvent event = register_log_event("FirnCheckpoint");
+  LogScope scope(event);
+  const double t0 = wall_seconds();
+  // The integrator's counts since the last row go into the state, for the next row to add.
+  const std::vector<double> counts = integrator_->take_diagnostics();
+  state_.pending_diagnostics.resize(std::max(state_.pending_diagnostics.size(), counts.size()), 0.0);
+  for (std::size_t k = 0; k < counts.size(); ++k) state_.pending_diagnostics[k] += counts[k];
+  // The throughput counters as totals over the ranks (rank 0 holds the particle-steps).
+  RunState saved = state_;
+  FIRN_MPI(MPI_Allreduce(&state_.stepping_seconds, &saved.stepping_seconds, 1, MPI_DOUBLE, MPI_MAX, comm_));
+  FIRN_MPI(MPI_Allreduce(&state_.particle_steps, &saved.particle_steps, 1, MPI_DOUBLE, MPI_SUM, comm_));
+  last_checkpoint_ = write_checkpoint<dim>(comm_, out.directory(),
+                                           {particles_, *grid_, saved, scene_.text, scene_.physics_keys},
+                                           scene_.output.checkpoints_kept);
+  last_checkpoint_step_ = state_.step;
+  last_checkpoint_wall_ = wall_seconds();
+  checkpoint_seconds_ = last_checkpoint_wall_ - t0;
+  if (rank_ == 0) {
+    std::printf("checkpoint: step=%ld time=%.9g file=%s\n", state_.step, state_.time, last_checkpoint_.c_str());
+    std::fflush(stdout);
+  }
+  return last_checkpoint_;
 }
 
 /// Collective (agreed in the step's reduction): the particle count of all ranks, printed by rank 0.
@@ -221,42 +275,79 @@ void Simulation<dim>::run(Output* out) {
   const OutputSpec& O = scene_.output;
   const double eps = 1e-12 * T.end;
   const double interval = O.interval > 0 ? O.interval : T.end;
-  // A diagnostics.csv row, with the integrator's columns (the implicit solver's iterations).
+  // A diagnostics.csv row, with the integrator's columns (the implicit solver's iterations,
+  // counted since the last row: also those a checkpoint set aside).
   auto append_row = [&](double dt) {
     DiagnosticsRow row = diagnostics_row(dt);
     row.extra = integrator_->take_diagnostics();
+    for (std::size_t k = 0; k < row.extra.size() && k < state_.pending_diagnostics.size(); ++k)
+      row.extra[k] += state_.pending_diagnostics[k];
+    state_.pending_diagnostics.clear();
     out->append_diagnostics(row);
   };
   auto diagnostics_due = [&] { return out && O.diagnostics_interval > 0 && state_.step % O.diagnostics_interval == 0; };
+  auto scheduled_row = [&](double dt) {
+    append_row(dt);
+    state_.diagnostics_step = state_.step;
+  };
+  // Checkpoints come before any off-schedule output of their step (the last frame and row of a
+  // stop), so a run restarted from one drops that output and writes what a run that never
+  // stopped writes.
+  auto checkpoint_once = [&] {
+    if (out && last_checkpoint_step_ != state_.step) checkpoint(*out);
+  };
   if (state_.step == 0 && state_.frame == 0) {  // a fresh run: frame 0 is the initial state
     if (out) {
       write_frame(*out);
-      append_row(0.0);
+      scheduled_row(0.0);
     }
     state_.frame_written = true;
   }
+  // A checkpoint holds about twice a frame's bytes: until one is written, that is its estimate.
+  auto checkpoint_estimate = [&] { return checkpoint_seconds_ > 0 ? checkpoint_seconds_ : 2 * frame_seconds_; };
   const auto wall0 = Clock::now();
   auto last_progress = wall0;
+  last_checkpoint_wall_ = wall_seconds();
   while (state_.time < T.end - eps) {
     double dt = stable_dt();
     dt = std::min(dt, T.end - state_.time);
     if (!T.dt) dt = std::min(dt, state_.next_output - state_.time);  // adaptive steps land on frame times
+    // Rank 0's clock, agreed in the step's reduction: a progress line, a checkpoint by wall
+    // time, and the budget: stop after this step if the next one, a checkpoint and a frame
+    // might not fit (each predicted from the last one taken).
+    const double now = wall_seconds();
     progress_wanted_ = rank_ == 0 && std::chrono::duration<double>(Clock::now() - last_progress).count() >= O.progress_seconds;
+    checkpoint_wanted_ = rank_ == 0 && O.checkpoint_wall_interval > 0 && now - last_checkpoint_wall_ >= O.checkpoint_wall_interval;
+    budget_wanted_ = rank_ == 0 && T.max_wall_seconds > 0 &&
+                     now + 2 * step_seconds_ + checkpoint_estimate() + frame_seconds_ >= T.max_wall_seconds;
+    const double time_before = state_.time;
     step(dt);
     dt = state_.dt;  // the step taken (the implicit update may have halved it)
-    if (diagnostics_due()) append_row(dt);
+    if (diagnostics_due()) scheduled_row(dt);
     if (state_.time >= state_.next_output - eps) {
       if (out) write_frame(*out);
       state_.frame_written = true;
       while (state_.next_output <= state_.time + eps) state_.next_output += interval;
     }
-    if (stop_requested_) {
+    // output.checkpoint_interval: the step crossed a multiple of it.
+    const bool checkpoint_due =
+        O.checkpoint_interval > 0 &&
+        std::floor((state_.time + eps) / O.checkpoint_interval) > std::floor((time_before + eps) / O.checkpoint_interval);
+    if (checkpoint_due || checkpoint_agreed_) checkpoint_once();
+    if (stop_requested_ || budget_agreed_) {
       // Asked to stop (every rank knows, from the step's reduction): save what we have.
+      checkpoint_once();
       if (out && !state_.frame_written) write_frame(*out);
       if (out && O.diagnostics_interval > 0 && !diagnostics_due()) append_row(dt);
-      char text[160];
-      std::snprintf(text, sizeof text, "stopped by a signal at step %ld, time %.9g s of %.9g s; the last frame is %d",
-                    state_.step, state_.time, T.end, state_.frame - 1);
+      char budget_text[64];
+      std::snprintf(budget_text, sizeof budget_text, "%g s, at %.1f s", T.max_wall_seconds, wall_seconds());
+      const std::string why = stop_requested_ ? "stopped by a signal"
+                                              : "stopped by the wall-time budget (" + std::string(budget_text) + ")";
+      const std::string saved = out ? "checkpoint " + last_checkpoint_ + " (continue with --restart latest)"
+                                    : "no checkpoint (output.enabled = false)";
+      char text[1024];
+      std::snprintf(text, sizeof text, "%s at step %ld, time %.9g s of %.9g s; the last frame is %d; %s", why.c_str(),
+                    state_.step, state_.time, T.end, state_.frame - 1, saved.c_str());
       throw Interrupted(text);
     }
     if (progress_agreed_) {
@@ -264,6 +355,9 @@ void Simulation<dim>::run(Output* out) {
       print_progress(std::chrono::duration<double>(last_progress - wall0).count(), dt);
     }
   }
+  // The end: with output.checkpoint_interval a last checkpoint, from which a later run with a
+  // larger time.end can continue.
+  if (O.checkpoint_interval > 0) checkpoint_once();
   if (out && !state_.frame_written) write_frame(*out);
   if (out && O.diagnostics_interval > 0 && !diagnostics_due()) append_row(state_.dt);
 }

@@ -58,7 +58,7 @@ void check_output_directory(const std::string& directory);
 
 class Output {
  public:
-  /// Collective. Creates `directory` if needed, removes an earlier run's particles_*.h5,
+  /// Collective. Creates `directory` if needed, removes an earlier run's checkpoint_*.h5, particles_*.h5,
   /// particles.xmf, grid_*.h5 and grid.xmf (and their .tmp files) from it; rank 0 opens
   /// diagnostics.csv (truncating) and writes its header: the standard columns, then
   /// `extra_columns` (the same on every rank), whose values every row then carries in
@@ -70,7 +70,8 @@ class Output {
   /// taken after frame frames_kept - 1, at step last_step).
   struct Resume {
     int frames_kept = 0;  // frames 0 .. frames_kept - 1 stay
-    long last_step = 0;   // the last step whose diagnostics row stays
+    long last_step = 0;   // the step resumed from: no kept frame is later
+    long rows_through = -1;  // the last step whose diagnostics row stays (-1: last_step)
   };
 
   /// Collective. Continues the output an earlier Output wrote into the existing `directory`:
@@ -84,8 +85,10 @@ class Output {
   ///    grid.xmf are rewritten to list just those frames (removed if there are none); the
   ///    next write_particles or write_grid adds its frame to them;
   ///  - diagnostics.csv keeps its header, which must be the one the fresh constructor writes
-  ///    with the same `extra_columns`, and its rows of steps <= last_step (a last row cut
-  ///    short by the stop goes too), and append_diagnostics adds rows after them.
+  ///    with the same `extra_columns`, and its rows of steps <= rows_through (a last row cut
+  ///    short by the stop goes too), and append_diagnostics adds rows after them;
+  ///  - checkpoint_NNNNNN.h5 of steps after last_step and checkpoint temporaries are removed
+  ///    (the fresh constructor removes every checkpoint: they are the earlier run's).
   /// Rank 0 reads the files and the frame lists are broadcast, so every rank holds the same
   /// state. Nothing is changed unless all of it can be read: a missing directory, a missing,
   /// unreadable or inconsistent kept frame (other dim, step after last_step, ...) or a

@@ -5,6 +5,7 @@
 #include <mpi.h>
 
 #include <cstdint>
+#include <utility>
 #include <vector>
 
 #include "firn/materials/model.hpp"
@@ -31,19 +32,24 @@ struct Particles {
 
   std::size_t size() const { return id.size(); }
 
-  /// f(field, values per particle) for every field: one list, so no operation forgets one.
-  template <class Fn>
-  void for_each_field(Fn&& f) {
-    f(x, dim);
-    f(v, dim);
-    f(C, nmat);
-    f(F, nmat);
-    f(mass, 1);
-    f(volume0, 1);
-    f(state, state_width);
-    f(material, 1);
-    f(id, 1);
+  /// f(name, field, values per particle) for every field: one list, so no operation (resize,
+  /// move, a checkpoint's datasets) forgets one.
+  template <class Self, class Fn>
+  static void each_field(Self& self, Fn&& f) {
+    f("x", self.x, dim);
+    f("v", self.v, dim);
+    f("C", self.C, nmat);
+    f("F", self.F, nmat);
+    f("mass", self.mass, 1);
+    f("volume0", self.volume0, 1);
+    f("state", self.state, self.state_width);
+    f("material", self.material, 1);
+    f("id", self.id, 1);
   }
+  template <class Fn>
+  void for_each_field(Fn&& f) { each_field(*this, std::forward<Fn>(f)); }
+  template <class Fn>
+  void for_each_field(Fn&& f) const { each_field(*this, std::forward<Fn>(f)); }
 
   void reserve(std::size_t n);
   /// Capacity for `more` particles beyond size(), grown by at least an eighth when it runs out.

@@ -4,6 +4,7 @@
 #include <mpi.h>
 
 #include <functional>
+#include <string>
 
 #include "firn/scene.hpp"
 
@@ -11,6 +12,7 @@ namespace firn {
 
 struct RunOptions {
   bool check_only = false;            // validate, describe, exit
+  std::string restart;                // --restart: "", "latest", "auto" or a checkpoint file
   std::function<void()> after_setup;  // called once everything is built, before any output
 };
 

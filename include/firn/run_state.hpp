@@ -7,6 +7,7 @@
 #pragma once
 
 #include <string>
+#include <vector>
 
 namespace firn {
 
@@ -20,6 +21,10 @@ struct RunState {
   bool frame_written = false;  // the current state is already in a frame
   double stepping_seconds = 0;  // wall seconds spent stepping (throughput in the summary line)
   double particle_steps = 0;    // particles x steps taken (the same)
+  long diagnostics_step = 0;    // the step of the last diagnostics.csv row written on schedule
+  /// The integrator's diagnostics counts since the last diagnostics.csv row (the implicit
+  /// solver's iterations), which the next row adds up.
+  std::vector<double> pending_diagnostics;
 };
 
 /// The state as text, one "key = value" line each, doubles in hexadecimal (exact).

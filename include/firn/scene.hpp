@@ -63,6 +63,9 @@ struct TimeSpec {
   double dt_max = 1e-3;
   std::optional<double> dt;  // fixed step; when set, cfl is not used
   TimeIntegrator integrator = TimeIntegrator::explicit_euler;
+  /// Wall-time budget (s, 0 = none): the run stops with a checkpoint (exit 4) before the next
+  /// step and a checkpoint write would pass it. --max-wall overrides it.
+  double max_wall_seconds = 0;
 };
 
 /// [implicit]: only with time.integrator = "implicit" (the solver's other settings come from
@@ -131,11 +134,18 @@ struct OutputSpec {
   int diagnostics_interval = 1;       // steps between diagnostics.csv rows
   double progress_seconds = 5.0;      // wall seconds between progress lines
   bool enabled = true;                // false: write no files at all (benchmarks, dry runs)
+  double checkpoint_interval = 0;         // simulated seconds between checkpoints (0 = none)
+  double checkpoint_wall_interval = 3600; // wall seconds between checkpoints (0 = none)
+  int checkpoints_kept = 2;               // the newest this many stay; older ones are deleted
 };
 
 struct Scene {
   std::string file;  // path it was read from (for messages)
   std::string text;  // the scene text after --set overrides (stored in output)
+  /// The keys a checkpoint's particles depend on, one "path = value" line each in a fixed
+  /// order: every key but [output], time.end and time.max_wall_seconds (those may change on a
+  /// restart), then the materials' order. A restart compares it with the checkpoint's.
+  std::string physics_keys;
   DomainSpec domain;
   TimeSpec time;
   ImplicitSpec implicit;

@@ -7,6 +7,7 @@
 #pragma once
 
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "firn/boundary.hpp"
@@ -40,9 +41,13 @@ class Simulation {
   /// The next step size: fixed, or cfl dx / (max speed + wave speed) capped by dt_max (the
   /// implicit integrator: cfl dx / max speed, no wave speed).
   double stable_dt() const;
-  /// The run from the current state to time.end, writing frames and diagnostics to `out` (may
-  /// be null). Throws Interrupted after a stop signal (the frame is written first).
+  /// The run from the current state to time.end, writing frames, diagnostics and checkpoints
+  /// to `out` (may be null). Throws Interrupted after a stop signal or when the wall-time
+  /// budget (time.max_wall_seconds) is used up: a checkpoint and a last frame are written first.
   void run(Output* out);
+  /// Collective: writes a checkpoint of the current state into out's directory (deleting the
+  /// oldest beyond output.checkpoints_kept) and returns its path.
+  std::string checkpoint(Output& out);
 
   /// Collective reductions and output.
   Totals totals() const;
@@ -56,6 +61,12 @@ class Simulation {
   /// taken as the restored value on every rank).
   const RunState& state() const { return state_; }
   void restore(const RunState& state) { state_ = state; }
+  /// Collective: continue from a checkpoint's state and particles (this rank's share).
+  /// `ranges`: the split the checkpoint's run used, on the same number of ranks (the
+  /// particles are then each rank's own, in their order, and the continued run is
+  /// bit-identical to one that never stopped); empty: a new split (domain.balance), every
+  /// particle moved to its owner and the particles sorted.
+  void restore(const RunState& state, Particles<dim> particles, const typename Grid<dim>::Ranges& ranges);
 
   Integrator<dim>& integrator() { return *integrator_; }
   const Particles<dim>& particles() const { return particles_; }
@@ -95,6 +106,16 @@ class Simulation {
   bool stop_requested_ = false;    // agreed in the step's reduction
   bool progress_wanted_ = false;   // rank 0's clock says a progress line is due (its input)
   bool progress_agreed_ = false;   // agreed in the step's reduction: print one now
+  bool checkpoint_wanted_ = false;  // rank 0's clock says output.checkpoint_wall_interval has passed
+  bool checkpoint_agreed_ = false;
+  bool budget_wanted_ = false;      // rank 0's clock says the next step would overrun the budget
+  bool budget_agreed_ = false;
+  long last_checkpoint_step_ = -1;
+  std::string last_checkpoint_;
+  double last_checkpoint_wall_ = 0;  // wall_seconds() at the last checkpoint (or the run's start)
+  double checkpoint_seconds_ = 0;    // how long the last checkpoint write took
+  double frame_seconds_ = 0;         // how long the last frame write took
+  double step_seconds_ = 0;          // how long the last step took
 };
 
 }  // namespace firn
