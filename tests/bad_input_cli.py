@@ -65,6 +65,13 @@ FILE_CASES = {
                                 "allowed: tolerance > 0"],
     "implicit_explicit_integrator.toml": ["implicit_explicit_integrator.toml:15:1:", "implicit: the [implicit] table",
                                           'needs time.integrator = "implicit"'],
+    "checkpoints_kept_zero.toml": ["checkpoints_kept_zero.toml:42:20:", "output.checkpoints_kept: 0 is out of range",
+                                   "allowed: checkpoints_kept >= 1"],
+    "checkpoint_interval_negative.toml": ["checkpoint_interval_negative.toml:42:23:",
+                                          "output.checkpoint_interval: -1.0 is out of range",
+                                          "allowed: checkpoint_interval >= 0"],
+    "max_wall_negative.toml": ["max_wall_negative.toml:14:20:", "time.max_wall_seconds: -5 is out of range",
+                               "allowed: max_wall_seconds >= 0"],
 }
 
 # name -> (--set arguments applied to good.toml, substrings stderr must contain)

@@ -221,6 +221,31 @@ TEST(SceneParse, DefaultsAndIntegersAsNumbers) {
   EXPECT_FALSE(s.output.grid);
   EXPECT_EQ(s.output.diagnostics_interval, 1);
   EXPECT_DOUBLE_EQ(s.output.progress_seconds, 5.0);
+  EXPECT_DOUBLE_EQ(s.output.checkpoint_interval, 0.0);
+  EXPECT_DOUBLE_EQ(s.output.checkpoint_wall_interval, 3600.0);
+  EXPECT_EQ(s.output.checkpoints_kept, 2);
+  EXPECT_DOUBLE_EQ(s.time.max_wall_seconds, 0.0);
+}
+
+// The restart keys, and the physics keys a restart compares: everything but [output],
+// time.end and time.max_wall_seconds, exact, and the materials' order.
+TEST(SceneParse, CheckpointKeysAndPhysicsKeys) {
+  const firn::Scene a = firn::parse_scene(example, "a.toml",
+                                          {"output.checkpoint_interval=0.5", "output.checkpoint_wall_interval=60",
+                                           "output.checkpoints_kept=3", "time.max_wall_seconds=7200"});
+  EXPECT_DOUBLE_EQ(a.output.checkpoint_interval, 0.5);
+  EXPECT_DOUBLE_EQ(a.output.checkpoint_wall_interval, 60.0);
+  EXPECT_EQ(a.output.checkpoints_kept, 3);
+  EXPECT_DOUBLE_EQ(a.time.max_wall_seconds, 7200.0);
+  const firn::Scene b = firn::parse_scene(example, "b.toml",
+                                          {"time.end=9.0", "output.interval=0.3", "output.directory=\"elsewhere\""});
+  EXPECT_EQ(a.physics_keys, b.physics_keys) << "time.end and [output] may change on a restart";
+  EXPECT_HAS(a.physics_keys, "domain.cell_size = ");
+  EXPECT_HAS(a.physics_keys, "materials (in index order) = ");
+  EXPECT_EQ(a.physics_keys.find("output."), std::string::npos);
+  const firn::Scene c = firn::parse_scene(example, "c.toml", {"time.cfl=0.40000000000000008"});
+  EXPECT_NE(a.physics_keys, c.physics_keys) << "a change in the 17th digit is a change";
+  EXPECT_HAS(c.physics_keys, "time.cfl = 0.40000000000000008");
 }
 
 TEST(SceneParse, TwoDimensionalDefaultsAndFluidDefaults) {
