@@ -408,7 +408,7 @@ std::string write_checkpoint(MPI_Comm comm, const std::string& directory, const 
     std::size_t k = 0;
     P.for_each_field([&](const char* name, const auto& field, int width) {
       using T = typename std::decay_t<decltype(field)>::value_type;
-      write_dataset(group.get(), out.dxpl.get(), file + ":/particles/", name, h5_type<T>(),
+      write_dataset(comm, group.get(), out.dxpl.get(), file + ":/particles/", name, h5_type<T>(),
                     {static_cast<unsigned long long>(width)}, slab, field.data());
       write_attribute(group.get(), ("checksum_" + std::string(name)).c_str(), H5T_NATIVE_UINT64, &checksums[k++], file);
     });
@@ -429,7 +429,7 @@ std::string write_checkpoint(MPI_Comm comm, const std::string& directory, const 
     H5Id text(h5(H5Gcreate2(root, "text", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), "H5Gcreate2", file), H5Gclose);
     Texts::each(texts, [&](const char* name, const std::string& value) {
       const hsize_t n = value.size(), mine = rank == 0 ? n : 0;
-      write_hyperslab(text.get(), out.dxpl.get(), file + ":/text/" + name, name, H5T_NATIVE_UCHAR, {n}, {0}, {mine},
+      write_hyperslab(comm, text.get(), out.dxpl.get(), file + ":/text/" + name, name, H5T_NATIVE_UCHAR, {n}, {0}, {mine},
                       value.data());
       const std::uint64_t sum = rows_checksum(value.data(), value.size(), 1, 0);
       write_attribute(text.get(), ("checksum_" + std::string(name)).c_str(), H5T_NATIVE_UINT64, &sum, file);

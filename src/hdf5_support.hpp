@@ -9,6 +9,7 @@
 #include <cerrno>
 #include <cstdint>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <stdexcept>
@@ -107,61 +108,80 @@ struct Slab {
   hsize_t offset = 0, n_local = 0, n_total = 0;
 };
 
-/// Creates /group/name of extents `dims` and writes this rank's box [start, start + count)
-/// (a contiguous C-order buffer at `data`) with the collective transfer list `dxpl`. Every
-/// rank must call it, also those with an empty box, which select nothing in both dataspaces:
-/// collective I/O needs every rank in H5Dwrite. `what` names the dataset in messages.
-inline void write_hyperslab(hid_t group, hid_t dxpl, const std::string& what, const std::string& name,
-                     hid_t type, const std::vector<hsize_t>& dims,
-                     const std::vector<hsize_t>& start, const std::vector<hsize_t>& count,
-                     const void* data) {
-  const int rank = static_cast<int>(dims.size());
-  H5Id file_space(h5(H5Screate_simple(rank, dims.data(), nullptr), "H5Screate_simple", what),
-                  H5Sclose);
-  H5Id dataset(h5(H5Dcreate2(group, name.c_str(), type, file_space.get(), H5P_DEFAULT,
-                             H5P_DEFAULT, H5P_DEFAULT),
-                  "H5Dcreate2", what),
-               H5Dclose);
-  H5Id mem_space(h5(H5Screate_simple(rank, count.data(), nullptr), "H5Screate_simple", what),
-                 H5Sclose);
-  hsize_t local = 1, total = 1;
-  for (int d = 0; d < rank; ++d) {
-    local *= count[d];
-    total *= dims[d];
-  }
-  if (local > 0) {
-    h5(H5Sselect_hyperslab(file_space.get(), H5S_SELECT_SET, start.data(), nullptr,
-                           count.data(), nullptr),
-       "H5Sselect_hyperslab", what);
-  } else {
-    h5(H5Sselect_none(file_space.get()), "H5Sselect_none", what);
-    h5(H5Sselect_none(mem_space.get()), "H5Sselect_none", what);
-  }
-  // A dataset with no elements at all has no storage: H5Dwrite would fail on its undefined
-  // address. dims are the same on every rank, so all skip it together.
-  if (total == 0) {
+/// Test hook: the write of `what` fails on this rank (after it took part in the collective
+/// H5Dwrite, as a full disk on one rank does) if FIRN_TEST_WRITE_FAIL is "RANK:TEXT" with
+/// this rank and a TEXT that `what` contains.
+inline void write_failure_for_tests(MPI_Comm comm, const std::string& what) {
+  static const char* wanted = std::getenv("FIRN_TEST_WRITE_FAIL");
+  if (wanted == nullptr) return;
+  const std::string spec = wanted;
+  const std::size_t colon = spec.find(':');
+  if (colon == std::string::npos) return;
+  if (std::to_string(comm_rank(comm, what)) == spec.substr(0, colon) && what.find(spec.substr(colon + 1)) != std::string::npos)
+    throw std::runtime_error(what + ": H5Dwrite failed (No space left on device; injected by FIRN_TEST_WRITE_FAIL)");
+}
+
+/// Collective: creates /group/name of extents `dims` and writes this rank's box [start, start +
+/// count) (a contiguous C-order buffer at `data`) with the collective transfer list `dxpl`.
+/// Every rank must call it, also those with an empty box, which select nothing in both
+/// dataspaces: collective I/O needs every rank in H5Dwrite. `what` names the dataset in
+/// messages. A failure on any rank (a full disk may fail one rank's part only) is agreed
+/// before anyone goes on to the next collective call: every rank throws the same
+/// OutputFailure, and they unwind (closing the file) together.
+inline void write_hyperslab(MPI_Comm comm, hid_t group, hid_t dxpl, const std::string& what, const std::string& name,
+                            hid_t type, const std::vector<hsize_t>& dims, const std::vector<hsize_t>& start,
+                            const std::vector<hsize_t>& count, const void* data) {
+  const std::string error = capture_error([&] {
+    const int rank = static_cast<int>(dims.size());
+    H5Id file_space(h5(H5Screate_simple(rank, dims.data(), nullptr), "H5Screate_simple", what),
+                    H5Sclose);
+    H5Id dataset(h5(H5Dcreate2(group, name.c_str(), type, file_space.get(), H5P_DEFAULT,
+                               H5P_DEFAULT, H5P_DEFAULT),
+                    "H5Dcreate2", what),
+                 H5Dclose);
+    H5Id mem_space(h5(H5Screate_simple(rank, count.data(), nullptr), "H5Screate_simple", what),
+                   H5Sclose);
+    hsize_t local = 1, total = 1;
+    for (int d = 0; d < rank; ++d) {
+      local *= count[d];
+      total *= dims[d];
+    }
+    if (local > 0) {
+      h5(H5Sselect_hyperslab(file_space.get(), H5S_SELECT_SET, start.data(), nullptr,
+                             count.data(), nullptr),
+         "H5Sselect_hyperslab", what);
+    } else {
+      h5(H5Sselect_none(file_space.get()), "H5Sselect_none", what);
+      h5(H5Sselect_none(mem_space.get()), "H5Sselect_none", what);
+    }
+    // A dataset with no elements at all has no storage: H5Dwrite would fail on its undefined
+    // address. dims are the same on every rank, so all skip it together.
+    if (total == 0) {
+      dataset.close("H5Dclose", what);
+      return;
+    }
+    // An empty local array may have a null data(); HDF5 wants a buffer even for no elements.
+    static const double dummy = 0;
+    const void* buffer = data != nullptr ? data : &dummy;
+    h5(H5Dwrite(dataset.get(), type, mem_space.get(), file_space.get(), dxpl, buffer), "H5Dwrite",
+       what);
     dataset.close("H5Dclose", what);
-    return;
-  }
-  // An empty local array may have a null data(); HDF5 wants a buffer even for no elements.
-  static const double dummy = 0;
-  const void* buffer = data != nullptr ? data : &dummy;
-  h5(H5Dwrite(dataset.get(), type, mem_space.get(), file_space.get(), dxpl, buffer), "H5Dwrite",
-     what);
-  dataset.close("H5Dclose", what);
+    write_failure_for_tests(comm, what);
+  });
+  agree_or_throw<OutputFailure>(comm, error, what);
 }
 
 /// Creates group/name of shape (n_total, shape...) and writes this rank's slab of rows.
 /// `where` prefixes the name in messages ("FILE:/particles/").
-inline void write_dataset(hid_t group, hid_t dxpl, const std::string& where, const std::string& name, hid_t type,
-                          const std::vector<unsigned long long>& shape, const Slab& slab, const void* data) {
+inline void write_dataset(MPI_Comm comm, hid_t group, hid_t dxpl, const std::string& where, const std::string& name,
+                          hid_t type, const std::vector<unsigned long long>& shape, const Slab& slab, const void* data) {
   std::vector<hsize_t> dims{slab.n_total}, local{slab.n_local}, start{slab.offset};
   for (auto extent : shape) {
     dims.push_back(extent);
     local.push_back(extent);
     start.push_back(0);
   }
-  write_hyperslab(group, dxpl, where + name, name, type, dims, start, local, data);
+  write_hyperslab(comm, group, dxpl, where + name, name, type, dims, start, local, data);
 }
 
 /// Scalar attribute on `object`; collective in parallel HDF5 (same value on every rank).
@@ -237,13 +257,13 @@ inline void publish(MPI_Comm comm, const std::string& write_error, const std::fi
              const std::string& file) {
   const int rank = comm_rank(comm, file);
   try {
-    agree_or_throw(comm, write_error, file);
+    agree_or_throw<OutputFailure>(comm, write_error, file);
   } catch (...) {
     if (rank == 0) std::remove(tmp.c_str());  // best effort: a partial file is useless
     throw;
   }
   FIRN_MPI_IN(file, MPI_Barrier(comm));
-  run_on_root(comm, file, [&] {
+  run_on_root<OutputFailure>(comm, file, [&] {
     if (std::rename(tmp.c_str(), final_path.c_str()) != 0) {
       throw std::runtime_error(file + ": rename from " + tmp.string() + " failed: " + std::strerror(errno));
     }

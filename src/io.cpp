@@ -225,13 +225,13 @@ void write_frame_file(MPI_Comm comm, int dim, const std::string& path, const std
                 "H5Gcreate2(/particles)", file),
              H5Gclose);
   for (const auto& f : fields) {
-    write_dataset(group.get(), out.dxpl.get(), file + ":/particles/", f.name, native_type(f.type), f.shape, slab,
+    write_dataset(comm, group.get(), out.dxpl.get(), file + ":/particles/", f.name, native_type(f.type), f.shape, slab,
                   f.data);
   }
   // Polyvertex connectivity 0..N-1: ParaView's readers draw no points without it.
   std::vector<std::int64_t> connectivity(slab.n_local);
   std::iota(connectivity.begin(), connectivity.end(), static_cast<std::int64_t>(slab.offset));
-  write_dataset(group.get(), out.dxpl.get(), file + ":/particles/", kConnectivity, H5T_NATIVE_INT64, {}, slab,
+  write_dataset(comm, group.get(), out.dxpl.get(), file + ":/particles/", kConnectivity, H5T_NATIVE_INT64, {}, slab,
                 connectivity.data());
   group.close("H5Gclose", file);
   out.file.close("H5Fclose", file);
@@ -312,10 +312,10 @@ void write_grid_file(MPI_Comm comm, int dim, const std::string& path, const std:
                 "H5Gcreate2(/grid)", file),
              H5Gclose);
   const hsize_t components = hsize_t(dim);
-  write_hyperslab(group.get(), out.dxpl.get(), file + ":/grid/mass", "mass", H5T_NATIVE_DOUBLE,
+  write_hyperslab(comm, group.get(), out.dxpl.get(), file + ":/grid/mass", "mass", H5T_NATIVE_DOUBLE,
                   grid_extents(b.nodes, dim, {}), grid_extents(b.start, dim, {}),
                   grid_extents(b.size, dim, {}), mass.data());
-  write_hyperslab(group.get(), out.dxpl.get(), file + ":/grid/velocity", "velocity",
+  write_hyperslab(comm, group.get(), out.dxpl.get(), file + ":/grid/velocity", "velocity",
                   H5T_NATIVE_DOUBLE, grid_extents(b.nodes, dim, {components}),
                   grid_extents(b.start, dim, {0}), grid_extents(b.size, dim, {components}),
                   velocity.data());
@@ -679,7 +679,7 @@ Output::Output(MPI_Comm comm, std::string directory, int dim, std::vector<std::s
     : comm_(comm), rank_(comm_rank(comm)), directory_(std::move(directory)), dim_(checked_dim(dim, directory_)),
       extra_columns_(checked_extra_columns(std::move(extra_columns), directory_)) {
   const std::string context = directory_context(directory_);
-  run_on_root(comm_, context, [&] {
+  run_on_root<OutputFailure>(comm_, context, [&] {
     std::error_code ec;
     fs::create_directories(directory_, ec);
     if (ec) throw std::runtime_error(context + ": cannot create: " + ec.message());
@@ -861,7 +861,8 @@ void Output::resume_on_root(const Resume& resume) {
 Output::~Output() = default;
 
 void Output::write_text(const std::string& name, const std::string& text) {
-  run_on_root(comm_, "output file " + name, [&] {
+  check_diagnostics();
+  run_on_root<OutputFailure>(comm_, "output file " + name, [&] {
     const fs::path path = fs::path(directory_) / name, tmp = path.string() + ".tmp";
     {
       std::ofstream out(tmp, std::ios::trunc);
@@ -881,6 +882,7 @@ void Output::write_particles(int frame, long step, double time, std::size_t n_lo
   const fs::path tmp_path = final_path.string() + ".tmp";
   const std::string file = final_path.string();
 
+  check_diagnostics();
   // 1. Arguments: local checks, then the same frame/step/time/fields on every rank (a
   //    mismatch would otherwise hang or corrupt the collective write).
   std::string error = frame < 0 ? file + ": negative frame number"
@@ -903,7 +905,7 @@ void Output::write_particles(int frame, long step, double time, std::size_t n_lo
   // 4. Only a complete, closed file gets the final name; then the index is rewritten.
   publish(comm_, error, tmp_path, final_path, file);
   remember_frame(frame, step, time, total, fields);
-  run_on_root(comm_, file, [&] { write_xdmf(); });
+  run_on_root<OutputFailure>(comm_, file, [&] { write_xdmf(); });
 }
 
 void Output::remember_frame(int frame, long step, double time, unsigned long long n_total,
@@ -954,6 +956,7 @@ void Output::write_grid(int frame, long step, double time, const GridBlock& bloc
   const fs::path tmp_path = final_path.string() + ".tmp";
   const std::string file = final_path.string();
 
+  check_diagnostics();
   // 1. Arguments: local checks, the same geometry on every rank, and blocks that tile the
   //    grid (their node counts add up to the grid's).
   std::string error = frame < 0 ? file + ": negative frame number"
@@ -975,7 +978,7 @@ void Output::write_grid(int frame, long step, double time, const GridBlock& bloc
   // 3. Rename into place once complete, then rewrite the index.
   publish(comm_, error, tmp_path, final_path, file);
   remember_grid_frame(frame, step, time, block);
-  run_on_root(comm_, file, [&] { write_grid_xdmf(); });
+  run_on_root<OutputFailure>(comm_, file, [&] { write_grid_xdmf(); });
 }
 
 void Output::remember_grid_frame(int frame, long step, double time, const GridBlock& geometry) {
@@ -1048,12 +1051,18 @@ void Output::append_diagnostics(const DiagnosticsRow& row) {
     std::snprintf(line, sizeof line, ",%.17g", value);
     text += line;
   }
+  if (!diagnostics_error_.empty()) return;  // reported at the next collective step
   diagnostics_ << text << '\n';
   diagnostics_.flush();
   if (!diagnostics_) {
-    throw std::runtime_error((fs::path(directory_) / "diagnostics.csv").string() +
-                             ": write failed");
+    diagnostics_error_ = (fs::path(directory_) / "diagnostics.csv").string() + ": write failed: " + std::strerror(errno);
   }
 }
+
+void Output::check_diagnostics() {
+  agree_or_throw<OutputFailure>(comm_, diagnostics_error_, directory_);
+}
+
+void Output::close() { check_diagnostics(); }
 
 }  // namespace firn

@@ -179,6 +179,10 @@ int main(int argc, char** argv) {
   } catch (const firn::StepFailure& e) {
     if (rank == 0) std::fprintf(stderr, "firn: run stopped: %s\n", e.what());
     status = 2;
+  } catch (const firn::OutputFailure& e) {
+    // A write failed (on one rank or all): the ranks agreed, every rank is here.
+    if (rank == 0) std::fprintf(stderr, "firn: error: %s\n", e.what());
+    status = 3;
   } catch (const firn::Interrupted& e) {
     if (rank == 0) std::fprintf(stderr, "firn: %s\n", e.what());
     status = 4;

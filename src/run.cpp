@@ -164,6 +164,7 @@ int run_dim(MPI_Comm comm, const Scene& scene, const RunOptions& options) {
     out->write_text("scene.toml", scene.text);  // exactly what ran, --set overrides included
   }
   sim.run(out.get());
+  if (out) out->close();
   // Throughput over all ranks: every particle-step, divided by the slowest rank's stepping time.
   const Totals t = sim.totals();
   double seconds = sim.stepping_seconds();

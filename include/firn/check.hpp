@@ -26,6 +26,12 @@ struct Interrupted : RunError {
   using RunError::RunError;
 };
 
+/// An output step failed (a write, a rename, a full disk on one rank): the ranks agreed on it,
+/// so every rank throws it with the same message; rank 0 reports it (exit status 3).
+struct OutputFailure : RunError {
+  using RunError::RunError;
+};
+
 /// Throws the RunError for MPI error `code` returned by `call` (the call's source text).
 /// Without a context the message names the rank and the source line, for failures deep in
 /// the solver; with one (e.g. the file being written) it reads "context: MPI_Name failed:

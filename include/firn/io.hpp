@@ -119,8 +119,13 @@ class Output {
 
   /// Rank 0 appends a row to diagnostics.csv and flushes it; other ranks do nothing. Every
   /// rank throws std::invalid_argument, writing nothing, unless row.extra has one value per
-  /// extra column.
+  /// extra column. A failed write is not collective here (no reduction per row): rank 0
+  /// keeps it, and the next collective call (a frame, grid frame, text file, close())
+  /// throws it as OutputFailure on every rank.
   void append_diagnostics(const DiagnosticsRow& row);
+
+  /// Collective: the end of the output; throws a pending diagnostics.csv failure.
+  void close();
 
   const std::string& directory() const { return directory_; }
 
@@ -144,6 +149,7 @@ class Output {
   void remember_grid_frame(int frame, long step, double time, const GridBlock& geometry);
   void write_grid_xdmf();  // rank 0 only; atomically rewrites grid.xmf from grid_frames_
   void resume_on_root(const Resume& resume);  // the resume's file work; rank 0 only
+  void check_diagnostics();  // collective: throws a pending diagnostics.csv failure
 
   MPI_Comm comm_;
   int rank_ = 0;
@@ -154,6 +160,7 @@ class Output {
   std::vector<ParticleField> last_fields_;  // names/shapes/types for the XDMF attributes
   std::vector<std::string> extra_columns_;  // diagnostics.csv's columns after the standard ones
   std::ofstream diagnostics_;
+  std::string diagnostics_error_;  // rank 0: a failed diagnostics.csv write, not yet reported
 };
 
 }  // namespace firn
