@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Firn set-up on a fresh Debian 12 machine, in one command:
 #   bash setup.sh           install what is missing, build (Release), run the default scene on 2 ranks
-#   bash setup.sh --test    the same set-up, then the whole test suite (CTest, 2-rank tests included)
+#   bash setup.sh --test    the same set-up plus ParaView and Xvfb, then the whole test suite (CTest,
+#                           2-rank and ParaView tests included; results also in BUILD_DIR/ctest-junit.xml)
 #   bash setup.sh --scene inputs/NAME.toml [--ranks N]   run another scene
 # Environment: BUILD_DIR (default build), JOBS (default nproc), FIRN_SKIP_INSTALL=1 (modules).
 set -euo pipefail
@@ -25,6 +26,12 @@ jobs=${JOBS:-$(nproc)}
 packages=(build-essential cmake pkg-config libopenmpi-dev openmpi-bin petsc-dev libeigen3-dev
           libhdf5-openmpi-dev hdf5-tools libtomlplusplus-dev libgtest-dev
           python3-h5py python3-numpy python3-matplotlib)
+# The tests also open output in ParaView and render it headless (pvbatch under xvfb-run).
+# python3-paraview (pvpython, pvbatch's Python, `import paraview` in /usr/bin/python3) is only a
+# recommendation of paraview, which --no-install-recommends leaves out.
+if [ "$mode" = test ]; then
+  packages+=(paraview python3-paraview xvfb xauth)
+fi
 if [ "${FIRN_SKIP_INSTALL:-0}" != 1 ]; then
   missing=()
   for p in "${packages[@]}"; do
@@ -50,8 +57,10 @@ fi
 
 if [ "$mode" = test ]; then
   # Two suites' worth of parallel jobs on two cores is fine: the MPI tests are unbound.
+  # ctest-junit.xml: every test's result, skipped ones marked (.ci/run fails on those).
   cd "$build"
-  ctest --output-on-failure -j "$jobs" --timeout 900
+  rm -f ctest-junit.xml
+  ctest --output-on-failure -j "$jobs" --timeout 900 --output-junit "$PWD/ctest-junit.xml"
 else
   mpirun "${mpirun_flags[@]}" -n "$ranks" "$build/firn" "$scene"
   echo "setup: output in $(sed -n 's/^directory *= *"\(.*\)".*/\1/p' "$scene" | head -1) (open particles.xmf in ParaView)"

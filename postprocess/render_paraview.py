@@ -1,16 +1,24 @@
 #!/usr/bin/env pvbatch
 """Render the last frame of a Firn run with ParaView, coloured by pressure, to a PNG.
 
-    xvfb-run -a -s "-screen 0 1280x1024x24" pvbatch --force-offscreen-rendering \\
+    xvfb-run -a -s "-screen 0 1280x1024x24 -noreset" pvbatch --force-offscreen-rendering \\
         postprocess/render_paraview.py OUTPUT_DIR [-o FILE.png] [--field NAME] [--time T]
-        [--range MIN MAX] [--size W H] [--point-size PX]
+        [--range MIN MAX] [--size W H] [--point-size PX] [--opacity A]
 
 OUTPUT_DIR holds particles.xmf; the PNG goes to OUTPUT_DIR/NAME.png (pressure.png) unless -o
 says otherwise. --field colours by another point array (J, mass, material, id, or a vector or
 tensor such as velocity, shown by magnitude); --time renders the frame nearest T instead of the
 last. The colour range is the field's 1st to 99th percentile at that frame (so a few
-particles next to a wall do not wash out the picture) unless --range gives it. Run it serially (pvbatch under mpirun hung here) and with xvfb-run on a machine without a
-display (pvbatch aborts without X). Debian: apt-get install paraview xvfb xauth.
+particles next to a wall do not wash out the picture) unless --range gives it. --opacity below
+1 shows the particles behind others in 3-D. Run it serially (pvbatch under mpirun hung here)
+and with xvfb-run on a machine without a display (pvbatch aborts without X), keeping Xvfb's
+-noreset: pvbatch connects three times in a row, and a connection made while Xvfb resets after
+the last client left fails ("bad X server connection"). Debian: apt-get install paraview
+python3-paraview xvfb xauth.
+
+The view looks along -z with parallel projection, x to the right and y up; the last line
+printed gives the camera (focal point and parallel scale: the image's centre and half its
+height in metres), from which a pixel's position follows (tests/paraview_render.py uses it).
 
 The same steps by hand in the ParaView GUI: File > Open > particles.xmf (choose the "XDMF
 Reader"), Apply, then the last-time-step button, and colour by "pressure".
@@ -37,6 +45,7 @@ def parse(argv):
                         help="colour range (default: 1st to 99th percentile of the field)")
     parser.add_argument("--size", type=int, nargs=2, default=[1280, 800], metavar=("W", "H"))
     parser.add_argument("--point-size", type=float, default=3.0, help="point size in pixels")
+    parser.add_argument("--opacity", type=float, default=1.0, help="particle opacity, 0 to 1 (default 1)")
     return parser.parse_args(argv)
 
 
@@ -87,6 +96,7 @@ def main(argv=None):
     display.SetRepresentationType("Points")
     display.PointSize = args.point_size
     display.RenderPointsAsSpheres = 1
+    display.Opacity = args.opacity
     ColorBy(display, ("POINTS", args.field))
     display.SetScalarBarVisibility(view, True)
     lut = GetColorTransferFunction(args.field)
@@ -112,6 +122,9 @@ def main(argv=None):
     SaveScreenshot(png, view, ImageResolution=args.size)
     print(f"{png}: {args.field} at t = {t:.6g} s, colour range [{lo:.4g}, {hi:.4g}] "
           f"({len(times)} frames in {index})")
+    fx, fy, fz = view.CameraFocalPoint
+    print(f"camera: focal {fx!r} {fy!r} {fz!r} parallel_scale {view.CameraParallelScale!r} "
+          f"size {args.size[0]} {args.size[1]}")
     return 0
 
 

@@ -29,7 +29,9 @@ foreach(np 1 3 4)
   set_tests_properties(io_check_np${np} PROPERTIES TIMEOUT 120 FIXTURES_REQUIRED io_output_np${np})
 endforeach()
 
-# Opens the np3 output in ParaView's XDMF reader; exit 77 (skipped) without ParaView.
+# ParaView for real (ctest -R paraview; also grid_paraview and restart_paraview): exit 77
+# (skipped) without ParaView; bash setup.sh --test installs it, and .ci/run fails on a skipped
+# test. io_paraview_np3 opens the np3 output in ParaView's XDMF reader.
 firn_io_expected_particles(3 n_total)
 add_test(NAME io_paraview_np3
   COMMAND ${FIRN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/paraview_check.py
@@ -37,3 +39,12 @@ add_test(NAME io_paraview_np3
           --expect-particles ${n_total} --expect-frames 2)
 set_tests_properties(io_paraview_np3 PROPERTIES
   TIMEOUT 300 SKIP_RETURN_CODE 77 FIXTURES_REQUIRED io_output_np3)
+
+# paraview_render runs a small 2-D scene, renders its last frame with
+# postprocess/render_paraview.py under xvfb-run and checks that the PNG shows the particles where
+# they are, and that the check rejects a render without them (--opacity 0).
+add_test(NAME paraview_render
+         COMMAND ${FIRN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/paraview_render.py $<TARGET_FILE:firn>
+                 ${CMAKE_CURRENT_SOURCE_DIR}/scenes/small_2d.toml ${CMAKE_CURRENT_BINARY_DIR}/paraview_render
+                 --ranks 1)
+set_tests_properties(paraview_render PROPERTIES TIMEOUT 600 SKIP_RETURN_CODE 77 LABELS np1)
