@@ -83,6 +83,7 @@ add_library(firn_core
   src/run.cpp
   src/grid_output.cpp
   src/checkpoint.cpp
+  src/estimate.cpp
 )
 # The code version a checkpoint records: the project version and, in a git clone, the commit
 # at configure time.

@@ -391,6 +391,7 @@ std::string write_checkpoint(MPI_Comm comm, const std::string& directory, const 
   });
   FIRN_MPI_IN(file, MPI_Allreduce(MPI_IN_PLACE, checksums.data(), int(checksums.size()), MPI_UINT64_T, MPI_SUM, comm));
 
+  check_room(comm, directory, double(total) * 8 * P.packed_doubles() + double(texts.scene.size()), file);
   const std::string error = capture_error([&] {
     QuietHdf5 quiet;
     CollectiveFile out(comm, tmp_path.string(), file, source.state.step, source.state.time, dim);

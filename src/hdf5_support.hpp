@@ -4,6 +4,7 @@
 #pragma once
 
 #include <hdf5.h>
+#include <sys/statvfs.h>
 #include <mpi.h>
 
 #include <cerrno>
@@ -67,12 +68,42 @@ inline T h5(T rc, const char* call, const std::string& file) {
 
 /// Owns an HDF5 identifier. close() reports failures (which matter for the file: that is
 /// when buffered data reach the disk); the destructor is the unwinding path and ignores them.
+/// Set once a collective write failed on some rank: from then on the open files are left as
+/// they are. Closing one flushes metadata to the file system that just failed, and HDF5's
+/// close is collective inside: the ranks can fail at different points of it and wait for each
+/// other for ever. main() then ends every rank with MPI_Abort, never reaching HDF5's own
+/// clean-up (the earlier files are complete and closed; the partial one is a .tmp).
+inline bool& files_abandoned() {
+  static bool abandoned = false;
+  return abandoned;
+}
+
+/// Collective: rank 0 checks that the file system of `directory` has room for a file of about
+/// `bytes` (with a margin for HDF5's metadata), else every rank throws OutputFailure naming
+/// `file`. Before the file is created: HDF5 1.10's close (its metadata flush) does not survive
+/// a full disk on several ranks, its ranks fail at different points and wait for each other.
+/// (A disk filled by someone else between this check and the write can still fail a write;
+/// write_hyperslab agrees on that.)
+inline void check_room(MPI_Comm comm, const std::string& directory, double bytes, const std::string& file) {
+  run_on_root<OutputFailure>(comm, file, [&] {
+    struct statvfs fs {};
+    if (::statvfs(directory.c_str(), &fs) != 0) return;  // unknown: let the write tell
+    const double free = double(fs.f_bavail) * double(fs.f_frsize), need = 1.1 * bytes + 262144;
+    if (need > free) {
+      char text[256];
+      std::snprintf(text, sizeof text, ": No space left on device (the file needs about %.3g MiB, %.3g MiB are free)",
+                    need / 1048576.0, free / 1048576.0);
+      throw std::runtime_error(file + text);
+    }
+  });
+}
+
 class H5Id {
  public:
   using Closer = herr_t (*)(hid_t);
   H5Id(hid_t id, Closer closer) : id_(id), closer_(closer) {}
   ~H5Id() {
-    if (id_ >= 0) closer_(id_);
+    if (id_ >= 0 && !files_abandoned()) closer_(id_);
   }
   H5Id(const H5Id&) = delete;
   H5Id& operator=(const H5Id&) = delete;
@@ -163,12 +194,20 @@ inline void write_hyperslab(MPI_Comm comm, hid_t group, hid_t dxpl, const std::s
     // An empty local array may have a null data(); HDF5 wants a buffer even for no elements.
     static const double dummy = 0;
     const void* buffer = data != nullptr ? data : &dummy;
-    h5(H5Dwrite(dataset.get(), type, mem_space.get(), file_space.get(), dxpl, buffer), "H5Dwrite",
-       what);
+    errno = 0;  // the system's reason, if the write fails in the file system (a full disk)
+    if (H5Dwrite(dataset.get(), type, mem_space.get(), file_space.get(), dxpl, buffer) < 0) {
+      const int reason = errno;
+      throw std::runtime_error(what + ": H5Dwrite failed" + (reason ? std::string(": ") + std::strerror(reason) : "") +
+                               hdf5_error_details());
+    }
     dataset.close("H5Dclose", what);
     write_failure_for_tests(comm, what);
   });
-  agree_or_throw<OutputFailure>(comm, error, what);
+  const std::string agreed = agreed_error(comm, error, what);
+  if (!agreed.empty()) {
+    files_abandoned() = true;
+    throw OutputFailure(agreed);
+  }
 }
 
 /// Creates group/name of shape (n_total, shape...) and writes this rank's slab of rows.

@@ -860,6 +860,8 @@ void Output::resume_on_root(const Resume& resume) {
 
 Output::~Output() = default;
 
+bool output_files_abandoned() { return files_abandoned(); }
+
 void Output::write_text(const std::string& name, const std::string& text) {
   check_diagnostics();
   run_on_root<OutputFailure>(comm_, "output file " + name, [&] {
@@ -895,6 +897,13 @@ void Output::write_particles(int frame, long step, double time, std::size_t n_lo
   if (rank_ == 0) offset = 0;  // MPI leaves rank 0's Exscan result undefined
   FIRN_MPI_IN(file, MPI_Allreduce(&local, &total, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, comm_));
   const Slab slab{offset, local, total};
+  double row_bytes = 8;  // the connectivity
+  for (const ParticleField& f : fields) {
+    double values = 1;
+    for (auto extent : f.shape) values *= double(extent);
+    row_bytes += values * (f.type == ParticleField::Type::i32 ? 4 : 8);
+  }
+  check_room(comm_, directory_, double(total) * row_bytes, file);
 
   // 3. Collective write under the temporary name. HDF5 failures here are normally
   //    collective themselves (file creation, metadata), so all ranks reach agree_or_throw.
@@ -970,6 +979,7 @@ void Output::write_grid(int frame, long step, double time, const GridBlock& bloc
                              std::to_string(block.nodes[0] * block.nodes[1] * block.nodes[2]));
   }
 
+  check_room(comm_, directory_, double(total) * 8 * (1 + dim_), file);
   // 2. Collective write under the temporary name, as for particle frames.
   error = capture_error([&] {
     QuietHdf5 quiet;

@@ -8,6 +8,7 @@
 #include <cerrno>
 #include <cmath>
 #include <cstdlib>
+#include <new>
 #include <cstdio>
 #include <cstring>
 #include <fstream>
@@ -35,6 +36,7 @@ const char* usage =
     "                   auto (the newest if there is one, else start afresh) or a FILE\n"
     "  --max-wall S     stop with a checkpoint (exit 4) before S wall seconds have passed\n"
     "  --check          validate the scene, print particles, grid, memory and first dt, exit\n"
+    "  --ignore-limits  run even if the estimate exceeds the memory, frame or disk limits\n"
     "  -OPTION [VALUE]  PETSc options, e.g. -log_view; an unknown option is an error\n";
 
 struct Arguments {
@@ -43,7 +45,7 @@ struct Arguments {
   std::string output;
   std::string restart;
   std::string max_wall;
-  bool check = false, help = false;
+  bool check = false, help = false, ignore_limits = false;
   std::vector<std::string> petsc;  // argv[0] and PETSc's options, for PetscInitialize
   std::string error;
 };
@@ -65,6 +67,8 @@ Arguments parse_arguments(int argc, char** argv) {
       a.help = true;
     } else if (arg == "--check") {
       a.check = true;
+    } else if (arg == "--ignore-limits") {
+      a.ignore_limits = true;
     } else if (arg.rfind("--set", 0) == 0 && (arg.size() == 5 || arg[5] == '=')) {
       a.overrides.push_back(value("--set"));
     } else if (arg.rfind("--output", 0) == 0 && (arg.size() == 8 || arg[8] == '=')) {
@@ -75,7 +79,7 @@ Arguments parse_arguments(int argc, char** argv) {
     } else if (arg.rfind("--max-wall", 0) == 0 && (arg.size() == 10 || arg[10] == '=')) {
       a.max_wall = value("--max-wall");
     } else if (arg.rfind("--", 0) == 0) {
-      a.error = "unknown flag " + arg + " (allowed: --set, --output, --restart, --max-wall, --check, --help)";
+      a.error = "unknown flag " + arg + " (allowed: --set, --output, --restart, --max-wall, --check, --ignore-limits, --help)";
     } else if (arg.size() > 1 && arg[0] == '-') {
       a.petsc.push_back(arg);
       if (i + 1 < argc && argv[i + 1][0] != '-') a.petsc.push_back(argv[++i]);
@@ -145,6 +149,7 @@ int main(int argc, char** argv) {
   int pargc = int(args.petsc.size());
   char** pargs = pargv.data();
   if (PetscInitialize(&pargc, &pargs, nullptr, nullptr) != 0) return 1;
+  firn::install_stop_handlers();  // replaces PETSc's; during the set-up a signal exits at once
   MPI_Comm comm = PETSC_COMM_WORLD;
   MPI_Comm_set_errhandler(comm, MPI_ERRORS_RETURN);
   int rank = 0;
@@ -165,10 +170,10 @@ int main(int argc, char** argv) {
         firn::run_on_root<firn::SceneError>(comm, "output directory",
                                             [&] { firn::check_output_directory(scene.output.directory); });
       }
-      firn::install_stop_handlers();
       firn::RunOptions options;
       options.check_only = args.check;
       options.restart = args.restart;
+      options.ignore_limits = args.ignore_limits;
       options.after_setup = check_unused_options;
       status = firn::run_scene(comm, scene, options);
     }
@@ -183,9 +188,19 @@ int main(int argc, char** argv) {
     // A write failed (on one rank or all): the ranks agreed, every rank is here.
     if (rank == 0) std::fprintf(stderr, "firn: error: %s\n", e.what());
     status = 3;
+    if (firn::output_files_abandoned()) {  // HDF5's clean-up would hang on them: end here
+      std::fflush(stderr);
+      MPI_Barrier(comm);
+      MPI_Abort(comm, 3);
+    }
   } catch (const firn::Interrupted& e) {
     if (rank == 0) std::fprintf(stderr, "firn: %s\n", e.what());
     status = 4;
+  } catch (const std::bad_alloc&) {
+    std::fprintf(stderr, "firn: error: out of memory on rank %d while %s (firn --check prints the estimate)\n", rank,
+                 firn::run_phase());
+    std::fflush(stderr);
+    MPI_Abort(comm, 3);
   } catch (const std::exception& e) {
     // A failure on this rank only: the others may be waiting in a collective, so abort them.
     std::fprintf(stderr, "firn: rank %d: error: %s\n", rank, e.what());

@@ -11,32 +11,39 @@
 #include "firn/check.hpp"
 #include "firn/checkpoint.hpp"
 #include "firn/collective.hpp"
+#include "firn/estimate.hpp"
+#include "firn/signals.hpp"
 #include "firn/simulation.hpp"
 
 namespace firn {
 
 namespace {
 
+const char* phase = "starting";  // what run_phase() reports
+
 /// --check: what the scene makes (particles, grid, memory, first dt), printed by rank 0.
 template <int dim>
-void print_check_report(const Simulation<dim>& sim, const Totals& t0) {
-  int rank = 0;
+void print_check_report(const Simulation<dim>& sim, const Totals& t0, const RunEstimate& e) {
+  int rank = 0, size = 1;
   FIRN_MPI(MPI_Comm_rank(sim.grid().comm(), &rank));
+  FIRN_MPI(MPI_Comm_size(sim.grid().comm(), &size));
   if (rank != 0) return;
   const Scene& scene = sim.scene();
   const auto& nodes = sim.grid().nodes();
   const double grid_nodes = double(nodes[0]) * nodes[1] * nodes[2];
-  const double particle_bytes = sim.particles().packed_doubles() * 8.0;
-  const double grid_bytes = 2.0 * grid_nodes * sim.grid().dof() * 8.0;
   std::printf("scene %s: valid\n", scene.file.c_str());
   std::printf("dimension %d, particles %llu, mass %.6g kg\n", dim, t0.particles, t0.mass);
   std::printf("grid %lld", static_cast<long long>(nodes[0]));
   for (int d = 1; d < dim; ++d) std::printf(" x %lld", static_cast<long long>(nodes[d]));
   std::printf(" nodes (%.0f, including %d padding node(s) per side), cell size %g m\n", grid_nodes,
               sim.grid().pad(), scene.domain.cell_size);
-  std::printf("estimated memory %.1f MiB (particles %.1f MiB, grid %.1f MiB)\n",
-              (t0.particles * particle_bytes + grid_bytes) / 1048576.0, t0.particles * particle_bytes / 1048576.0,
-              grid_bytes / 1048576.0);
+  std::printf("estimated memory %.1f MiB (particles %.1f MiB, grid %.1f MiB, libraries 64 MiB per rank), %.1f MiB per rank on %d rank(s)\n",
+              e.memory_per_rank * size / 1048576.0, e.particles * e.particle_bytes / 1048576.0,
+              e.grid_nodes * e.node_bytes / 1048576.0, e.memory_per_rank / 1048576.0, size);
+  if (scene.output.enabled)
+    std::printf("estimated output %s: %.0f frames of %s, %d checkpoint(s) of %s\n", format_bytes(e.output_bytes).c_str(),
+                e.frames, format_bytes(e.frame_bytes).c_str(), scene.output.checkpoints_kept,
+                format_bytes(e.checkpoint_bytes).c_str());
   std::printf("first dt %.6e s (%s)\n", sim.stable_dt(), scene.time.dt ? "fixed" : "cfl");
 }
 
@@ -136,16 +143,26 @@ template <int dim>
 int run_dim(MPI_Comm comm, const Scene& scene, const RunOptions& options) {
   int rank = 0;
   FIRN_MPI(MPI_Comm_rank(comm, &rank));
+  // What the run will cost, from the scene alone; refused before anything is allocated if it
+  // cannot run (or should not: the soft limits, unless --ignore-limits).
+  int size = 1;
+  FIRN_MPI(MPI_Comm_size(comm, &size));
+  const RunEstimate estimate = estimate_run(scene, size);
+  check_limits(comm, scene, estimate, options.ignore_limits);
+  phase = "reading the checkpoint";
   const std::optional<CheckpointHeader> from = find_restart(comm, scene, options.restart);
+  phase = "setting up (seeding the particles, building the grid)";
   Simulation<dim> sim(comm, scene, from ? Simulation<dim>::Seeding::none : Simulation<dim>::Seeding::lattice);
   if (from) restore_from(sim, comm, *from);
   const Totals t0 = sim.totals();
   if (options.after_setup) options.after_setup();
   if (options.check_only) {
-    print_check_report(sim, t0);
+    print_check_report(sim, t0, estimate);
     return 0;
   }
   std::unique_ptr<Output> out;
+  end_of_setup();  // from here a signal is a clean stop, with a checkpoint
+  phase = "running";
   if (scene.output.enabled) {
     if (from) {
       // The frames and rows up to the checkpoint stay; what the stopped run wrote after it goes.
@@ -178,6 +195,8 @@ int run_dim(MPI_Comm comm, const Scene& scene, const RunOptions& options) {
 }
 
 }  // namespace
+
+const char* run_phase() { return phase; }
 
 int run_scene(MPI_Comm comm, const Scene& scene, const RunOptions& options) {
   return scene.domain.dim == 2 ? run_dim<2>(comm, scene, options) : run_dim<3>(comm, scene, options);

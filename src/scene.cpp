@@ -113,7 +113,7 @@ void read_cells(const TomlReader& c, DomainSpec& d) {
              axis + ", not a whole number (allowed: cell_size dividing upper - lower on every axis)");
     if (whole < 2)
       c.fail(culprit, "domain.cell_size", axis + " (allowed: at least 2 cells per axis)");
-    if (whole > INT_MAX) c.fail(culprit, "domain.cell_size", axis + ", too many cells");
+    if (whole > INT_MAX - 16) c.fail(culprit, "domain.cell_size", axis + ", too many cells");
     d.cells[a] = static_cast<int>(whole);
     d.upper[a] = d.lower[a] + whole * h;  // snap, so the grid ends exactly at upper
   }
@@ -146,7 +146,7 @@ void read_faces(const TomlReader& c, const toml::table& domain, DomainSpec& d) {
 DomainSpec read_domain(const TomlReader& c, const toml::table& t) {
   const std::string p = "domain";
   c.check_keys(t, p, {"dim", "lower", "upper", "cell_size", "boundary", "friction", "faces", "balance",
-                       "rebalance_interval"});
+                       "rebalance_interval", "max_memory"});
   DomainSpec d;
   d.dim = static_cast<int>(c.integer(t, "dim", p, std::nullopt, Range{2, 3}));
   d.lower = c.vector(t, "lower", p, d.dim, std::nullopt);
@@ -162,6 +162,7 @@ DomainSpec read_domain(const TomlReader& c, const toml::table& t) {
   read_faces(c, t, d);
   d.balance = c.choice(t, "balance", p, {Balance::particles, Balance::nodes}, std::optional<Balance>(Balance::particles));
   d.rebalance_interval = c.small_integer(t, "rebalance_interval", p, 0, non_negative());
+  d.max_memory = c.number(t, "max_memory", p, 0.0, non_negative());
   return d;
 }
 
@@ -225,7 +226,7 @@ OutputSpec read_output(const TomlReader& c, const toml::table& t) {
   const std::string p = "output";
   c.check_keys(t, p,
                {"directory", "interval", "grid", "diagnostics_interval", "progress_seconds", "enabled",
-                "checkpoint_interval", "checkpoint_wall_interval", "checkpoints_kept"});
+                "checkpoint_interval", "checkpoint_wall_interval", "checkpoints_kept", "max_frames"});
   OutputSpec o;
   o.directory = c.string(t, "directory", p, std::string("out"));
   if (o.directory.empty()) c.fail(t.get("directory"), "output.directory", "\"\" is empty (allowed: a directory path)");
@@ -237,13 +238,14 @@ OutputSpec read_output(const TomlReader& c, const toml::table& t) {
   o.checkpoint_interval = c.number(t, "checkpoint_interval", p, o.checkpoint_interval, non_negative());
   o.checkpoint_wall_interval = c.number(t, "checkpoint_wall_interval", p, o.checkpoint_wall_interval, non_negative());
   o.checkpoints_kept = c.small_integer(t, "checkpoints_kept", p, o.checkpoints_kept, Range{1, inf});
+  o.max_frames = c.small_integer(t, "max_frames", p, o.max_frames, Range{1, inf});
   return o;
 }
 
 /// Scene::physics_keys' lines for `node` at `path` (tables in key order, arrays by index),
 /// numbers exact (%.17g), skipping what a restart may change.
 void physics_key_lines(const toml::node& node, const std::string& path, std::string& out) {
-  if (path == "output" || path == "time.end" || path == "time.max_wall_seconds") return;
+  if (path == "output" || path == "time.end" || path == "time.max_wall_seconds" || path == "domain.max_memory") return;
   if (const toml::table* t = node.as_table()) {
     for (const auto& [key, value] : *t) physics_key_lines(value, join(path, key.str()), out);
   } else if (const toml::array* a = node.as_array()) {

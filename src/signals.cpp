@@ -11,7 +11,11 @@ namespace firn {
 
 namespace {
 volatile std::sig_atomic_t stop_signal_received = 0;
+volatile std::sig_atomic_t in_setup = 1;
 extern "C" void on_stop_signal(int signal) {
+  // During the set-up nothing is written yet and no step would hear the request soon (seeding
+  // a large scene takes minutes): leave at once, "stopped, nothing lost".
+  if (in_setup) _exit(4);
   if (stop_signal_received) _exit(128 + signal);  // asked twice: no clean stop wanted
   stop_signal_received = 1;
 }
@@ -28,6 +32,8 @@ void install_stop_handlers() {
 }
 
 bool stop_signal() { return stop_signal_received != 0; }
+
+void end_of_setup() { in_setup = 0; }
 
 void signal_for_tests(long step, int rank) {
   static const char* wanted = std::getenv("FIRN_TEST_SIGNAL_AT_STEP");  // "STEP" or "STEP:RANK"

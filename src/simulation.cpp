@@ -327,7 +327,9 @@ void Simulation<dim>::run(Output* out) {
     if (state_.time >= state_.next_output - eps) {
       if (out) write_frame(*out);
       state_.frame_written = true;
-      while (state_.next_output <= state_.time + eps) state_.next_output += interval;
+      // The first frame time after now, in closed form (a loop over intervals would spin for
+      // an interval far below the time, e.g. 1e-300).
+      state_.next_output = (std::floor((state_.time + eps) / interval) + 1) * interval;
     }
     // output.checkpoint_interval: the step crossed a multiple of it.
     const bool checkpoint_due =

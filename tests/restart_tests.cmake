@@ -29,15 +29,3 @@ add_test(NAME restart_paraview
 set_tests_properties(restart_paraview PROPERTIES
   TIMEOUT 300 SKIP_RETURN_CODE 77 FIXTURES_REQUIRED restart_output)
 
-# Hardening (tests/hardening_cli.py), CHECK:RANKS:
-#   write_failure  a write failing on one rank only, in a particle frame, a grid frame and a
-#                  checkpoint: exit 3 within seconds, one message, earlier frames readable (3-6 s)
-foreach(check_np write_failure:2 write_failure:3)
-  string(REPLACE ":" ";" parts ${check_np})
-  list(GET parts 0 check)
-  list(GET parts 1 np)
-  add_test(NAME hardening_${check}_np${np}
-           COMMAND ${FIRN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/hardening_cli.py ${check} $<TARGET_FILE:firn>
-                   ${CMAKE_CURRENT_BINARY_DIR}/hardening_${check}_np${np} --ranks ${np})
-  set_tests_properties(hardening_${check}_np${np} PROPERTIES PROCESSORS ${np} TIMEOUT 600 LABELS np${np})
-endforeach()

@@ -52,6 +52,10 @@ struct DiagnosticsRow {
   std::vector<double> extra;
 };
 
+/// True once a collective write failed and the files it had open were left unclosed (see
+/// src/hdf5_support.hpp): the process must then end with MPI_Abort, not MPI_Finalize.
+bool output_files_abandoned();
+
 /// Throws std::runtime_error naming `directory` if it cannot be created/written, without
 /// creating anything (checks the nearest existing ancestor).
 void check_output_directory(const std::string& directory);

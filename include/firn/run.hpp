@@ -13,6 +13,7 @@ namespace firn {
 struct RunOptions {
   bool check_only = false;            // validate, describe, exit
   std::string restart;                // --restart: "", "latest", "auto" or a checkpoint file
+  bool ignore_limits = false;         // --ignore-limits: run despite the soft limits (estimate.hpp)
   std::function<void()> after_setup;  // called once everything is built, before any output
 };
 
@@ -20,5 +21,8 @@ struct RunOptions {
 /// check_only prints the --check report). Returns the process exit status; failures throw
 /// (SceneError, StepFailure, Interrupted, RunError: main() maps them to exit statuses).
 int run_scene(MPI_Comm comm, const Scene& scene, const RunOptions& options);
+
+/// What run_scene is doing ("setting up ...", "running"), for an out-of-memory message.
+const char* run_phase();
 
 }  // namespace firn

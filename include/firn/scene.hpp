@@ -55,6 +55,7 @@ struct DomainSpec {
   int rebalance_interval = 0;  // steps between balance checks (0: the initial split stays)
   /// Number of cells per axis, (upper - lower) / cell_size rounded; upper is snapped to it.
   std::array<int, 3> cells{1, 1, 1};
+  double max_memory = 0;  // GiB per rank the run may need (0: the machine's available memory)
 };
 
 struct TimeSpec {
@@ -137,6 +138,7 @@ struct OutputSpec {
   double checkpoint_interval = 0;         // simulated seconds between checkpoints (0 = none)
   double checkpoint_wall_interval = 3600; // wall seconds between checkpoints (0 = none)
   int checkpoints_kept = 2;               // the newest this many stay; older ones are deleted
+  int max_frames = 100000;                // more frames than this: refused (estimate.hpp)
 };
 
 struct Scene {
