@@ -79,3 +79,20 @@ def verdict(failures, no_check=False):
         return 1
     print("PASS")
     return 0
+
+
+def rank_pids(parent, firn_path):
+    """The pids of the processes running FIRN_PATH whose parent is PARENT (mpirun's ranks), from
+    /proc: for the tests that signal one rank."""
+    pids = []
+    for entry in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            with open(f"/proc/{entry}/stat") as f:
+                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            with open(f"/proc/{entry}/cmdline", "rb") as f:
+                cmd = f.read().split(b"\0")[0].decode()
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == parent and os.path.realpath(cmd) == os.path.realpath(firn_path):
+            pids.append(int(entry))
+    return sorted(pids)

@@ -22,6 +22,7 @@ CHECK is one of:
 Exit status 0 when every check of CHECK passes, 1 otherwise; each failure is printed.
 """
 import argparse
+import contextlib
 import os
 import shutil
 import signal
@@ -47,6 +48,22 @@ def firn(args, scene, out, sets=(), extra=(), env=None, timeout=120):
     p, wall = firn_run.run(firn_run.firn_command(args.firn, args.ranks, cmd + list(extra)), timeout=timeout,
                            env=firn_run.mpi_env(**(env or {})))
     return p, wall
+
+
+@contextlib.contextmanager
+def tiny_filesystem(path, failures):
+    """A 1 MiB tmpfs mounted at PATH for the block (as root; the checks run as root in CI), or
+    None with a failure recorded."""
+    os.makedirs(path)
+    m = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", path], capture_output=True, text=True)
+    if m.returncode != 0:
+        failures.append(f"cannot mount a 1 MiB tmpfs at {path} (the check needs root): {m.stderr.strip()}")
+        yield None
+        return
+    try:
+        yield path
+    finally:
+        subprocess.run(["umount", "-l", path])
 
 
 def readable_frames(out, failures, what):
@@ -146,20 +163,14 @@ def check_limits(args, work, failures):
     if p.returncode != 0:
         failures.append(f"--ignore-limits: exit {p.returncode}")
     # The output's size against the free space: a 1 MiB file system (mounted here, as root).
-    mnt = os.path.join(work, "tiny")
-    os.makedirs(mnt)
-    m = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", mnt], capture_output=True, text=True)
-    if m.returncode != 0:
-        failures.append(f"cannot mount a 1 MiB tmpfs (the check needs root): {m.stderr.strip()}")
-        return
-    try:
+    with tiny_filesystem(os.path.join(work, "tiny"), failures) as mnt:
+        if mnt is None:
+            return
         p, _ = firn(args, os.path.join(HERE, "..", "inputs", "example.toml"), os.path.join(mnt, "out"))  # 17 MiB
         if p.returncode != 1 or "free (allowed: a larger output.interval" not in p.stderr:
             failures.append(f"free space: exit {p.returncode}: {p.stderr[-400:]}")
         if os.listdir(mnt):
             failures.append(f"free space: written {os.listdir(mnt)}")
-    finally:
-        subprocess.run(["umount", "-l", mnt])
 
 
 # ---------------------------------------------------------------- out_of_memory
@@ -182,13 +193,9 @@ def check_out_of_memory(args, work, failures):
 def check_full_disk(args, work, failures):
     # A real full file system: a 1 MiB tmpfs (mounted here, as root), frames of about 0.3 MiB.
     # --ignore-limits: the estimate would refuse the run before it starts (checked in `limits`).
-    mnt = os.path.join(work, "tiny")
-    os.makedirs(mnt)
-    m = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", mnt], capture_output=True, text=True)
-    if m.returncode != 0:
-        failures.append(f"cannot mount a 1 MiB tmpfs (the check needs root): {m.stderr.strip()}")
-        return
-    try:
+    with tiny_filesystem(os.path.join(work, "tiny"), failures) as mnt:
+        if mnt is None:
+            return
         out = os.path.join(mnt, "out")
         try:
             p, wall = firn(args, os.path.join(HERE, "..", "inputs", "example.toml"), out,
@@ -202,27 +209,9 @@ def check_full_disk(args, work, failures):
             failures.append(f"full disk: exit {p.returncode}, messages {errors}")
         if readable_frames(out, failures, "full disk") < 1:
             failures.append("full disk: no frame left readable")
-    finally:
-        subprocess.run(["umount", "-l", mnt])
 
 
 # ---------------------------------------------------------------- setup_signal
-def rank_pids(parent, firn_path):
-    """The pids of the processes running FIRN whose parent is PARENT (mpirun's ranks)."""
-    pids = []
-    for entry in filter(str.isdigit, os.listdir("/proc")):
-        try:
-            with open(f"/proc/{entry}/stat") as f:
-                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
-            with open(f"/proc/{entry}/cmdline", "rb") as f:
-                cmd = f.read().split(b"\0")[0].decode()
-        except (OSError, ValueError, IndexError):
-            continue
-        if ppid == parent and os.path.realpath(cmd) == os.path.realpath(firn_path):
-            pids.append(int(entry))
-    return sorted(pids)
-
-
 def check_setup_signal(args, work, failures):
     # About 1.2 million particles in 3-D: 2 s of seeding on one rank here, far more than it takes
     # to answer a signal. The signal goes to one rank (the last) 0.5 s after it started.
@@ -236,7 +225,7 @@ def check_setup_signal(args, work, failures):
         deadline = time.time() + 30
         pids = []
         while time.time() < deadline and len(pids) < args.ranks:
-            pids = rank_pids(proc.pid, args.firn)
+            pids = firn_run.rank_pids(proc.pid, args.firn)
             time.sleep(0.02)
         time.sleep(0.5)
         if proc.poll() is not None or len(pids) < args.ranks or os.path.exists(out):
@@ -285,7 +274,7 @@ def check_schedule(args, work, failures):
                                     sum([["--set", s] for s in sets + ["output.progress_seconds=0.2"]], []))
         proc = subprocess.Popen(cmd, env=firn_run.mpi_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         time.sleep(3.0)
-        pids = rank_pids(proc.pid, args.firn)
+        pids = firn_run.rank_pids(proc.pid, args.firn)
         if proc.poll() is not None or not pids:
             failures.append(f"{name}: ended by itself (exit {proc.poll()}): {proc.communicate()[1][-400:]}")
             continue

@@ -312,24 +312,6 @@ def check_bad_input(args, work, failures):
 
 
 # ---------------------------------------------------------------- signals
-def rank_pids(mpirun_pid, firn_path):
-    """The pids of the firn ranks started by mpirun (its children running FIRN)."""
-    pids = []
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f"/proc/{entry}/stat") as f:
-                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
-            with open(f"/proc/{entry}/cmdline", "rb") as f:
-                cmd = f.read().split(b"\0")[0].decode()
-        except (OSError, ValueError, IndexError):
-            continue
-        if ppid == mpirun_pid and os.path.realpath(cmd) == os.path.realpath(firn_path):
-            pids.append(int(entry))
-    return sorted(pids)
-
-
 def start(args, scene, out, sets, extra=()):
     cmd = firn_run.firn_command(args.firn, args.ranks, [scene, "--output", out] +
                                 sum([["--set", s] for s in sets], []) + list(extra))
@@ -342,7 +324,7 @@ def wait_for_ranks(proc, firn_path, out, count):
     """Waits until every rank runs and the run has written frame 1; returns the rank pids."""
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None:
-        pids = rank_pids(proc.pid, firn_path)
+        pids = firn_run.rank_pids(proc.pid, firn_path)
         if len(pids) == count and os.path.exists(os.path.join(out, "particles_000001.h5")):
             return pids
         time.sleep(0.05)

@@ -315,7 +315,7 @@ TEST(SceneErrors, UnknownKeyNamesKeyLineAndAllowedKeys) {
   const std::string text = edit(example, "cell_size = 0.01\n", "cell_size = 0.01\nfoo = 1\n");
   const std::string msg = error_of(text);
   EXPECT_EQ(msg, line_of(text, "foo") +
-                     "1: domain.foo: unknown key (allowed: dim, lower, upper, cell_size, boundary, friction, faces, balance, rebalance_interval)");
+                     "1: domain.foo: unknown key (allowed: dim, lower, upper, cell_size, boundary, friction, faces, balance, rebalance_interval, max_memory)");
 }
 
 TEST(SceneErrors, UnknownTable) {
