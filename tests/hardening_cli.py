@@ -212,6 +212,17 @@ def check_full_disk(args, work, failures):
 
 
 # ---------------------------------------------------------------- setup_signal
+def catches_sigterm(pid):
+    """Whether process PID has a handler for SIGTERM (SigCgt in /proc/PID/status): firn has
+    installed its own, and the signal tests the set-up, not the start of the process."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            mask = next(int(line.split()[1], 16) for line in f if line.startswith("SigCgt:"))
+        return bool(mask & (1 << (signal.SIGTERM - 1)))
+    except (OSError, StopIteration, ValueError):
+        return False
+
+
 def check_setup_signal(args, work, failures):
     # About 1.2 million particles in 3-D: 2 s of seeding on one rank here, far more than it takes
     # to answer a signal. The signal goes to one rank (the last) 0.5 s after it started.
@@ -224,10 +235,10 @@ def check_setup_signal(args, work, failures):
         proc = subprocess.Popen(cmd, env=firn_run.mpi_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         deadline = time.time() + 30
         pids = []
-        while time.time() < deadline and len(pids) < args.ranks:
+        while time.time() < deadline and not (len(pids) == args.ranks and all(catches_sigterm(p) for p in pids)):
             pids = firn_run.rank_pids(proc.pid, args.firn)
             time.sleep(0.02)
-        time.sleep(0.5)
+        time.sleep(0.2)  # past PetscInitialize and the scene: seeding
         if proc.poll() is not None or len(pids) < args.ranks or os.path.exists(out):
             failures.append(f"{sig.name}: the set-up was over before the signal (exit {proc.poll()}, "
                             f"{len(pids)} ranks, output {os.path.exists(out)}): make the scene larger")

@@ -370,7 +370,7 @@ def check_signals(args, work, failures):
     print(f"--max-wall {budget}: exit {p.returncode} after {wall:.1f} s")
     if p.returncode != 4 or "stopped by the wall-time budget" not in p.stderr or not checkpoints(out):
         failures.append(f"--max-wall: exit {p.returncode}, checkpoints {checkpoints(out)}: {p.stderr[-400:]}")
-    elif wall > budget + 3.0:  # mpirun's own start and end: about 1 s here
+    elif wall > budget + 5.0:  # mpirun's own start and end: about 1 s here (more under the sanitizers)
         failures.append(f"--max-wall {budget}: the run took {wall:.1f} s")
 
     # 3. A second signal: the process ends at once (128 + the signal), no clean stop. Two
