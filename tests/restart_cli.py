@@ -31,6 +31,7 @@ Exit status 0 when every check of CHECK passes, 1 otherwise; each failure is pri
 import argparse
 import csv
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -370,8 +371,17 @@ def check_signals(args, work, failures):
     print(f"--max-wall {budget}: exit {p.returncode} after {wall:.1f} s")
     if p.returncode != 4 or "stopped by the wall-time budget" not in p.stderr or not checkpoints(out):
         failures.append(f"--max-wall: exit {p.returncode}, checkpoints {checkpoints(out)}: {p.stderr[-400:]}")
-    elif wall > budget + 5.0:  # mpirun's own start and end: about 1 s here (more under the sanitizers)
-        failures.append(f"--max-wall {budget}: the run took {wall:.1f} s")
+    else:
+        # Firn's own clock when it stopped (checkpoint and last frame written), from its message:
+        # within the budget. The whole command takes longer by mpirun's start and the process's
+        # end (about 1 s here, several under the sanitizers' leak check).
+        m = re.search(r"stopped by the wall-time budget \(([0-9.]+) s, at ([0-9.]+) s\)", p.stderr)
+        if not m or float(m.group(2)) > budget:
+            failures.append(f"--max-wall {budget}: stopped at {m.group(2) if m else '?'} s of firn's clock")
+        elif wall > budget + 30:
+            failures.append(f"--max-wall {budget}: the command took {wall:.1f} s")
+        else:
+            print(f"--max-wall {budget}: stopped at {m.group(2)} s of firn's clock")
 
     # 3. A second signal: the process ends at once (128 + the signal), no clean stop. Two
     #    different signals: two of the same, sent back to back, may arrive as one.
