@@ -53,11 +53,24 @@ add_library(firn_scene
   src/scene_materials.cpp
   src/scene_bodies.cpp
   src/toml_reader.cpp
+  src/toml_writer.cpp
+  src/scene_input.cpp
   src/lattice.cpp
 )
 target_include_directories(firn_scene PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 # The scene reader reads each material model's keys from its header (materials/registry.hpp): Eigen headers.
-target_link_libraries(firn_scene PUBLIC tomlplusplus::tomlplusplus Eigen3::Eigen)
+if(FIRN_FUZZ)
+  # The fuzzer tests toml++'s parser as well: compiled here, header-only, with the coverage
+  # instrumentation, the sanitizers and toml++'s own assertions (-UNDEBUG). The installed library
+  # is built without them, so an input that breaks an assumption of its parser would go unseen.
+  get_target_property(FIRN_TOML_INCLUDE tomlplusplus::tomlplusplus INTERFACE_INCLUDE_DIRECTORIES)
+  target_include_directories(firn_scene SYSTEM PUBLIC ${FIRN_TOML_INCLUDE})
+  target_compile_definitions(firn_scene PUBLIC TOML_HEADER_ONLY=1)
+  target_compile_options(firn_scene PUBLIC -UNDEBUG)
+  target_link_libraries(firn_scene PUBLIC Eigen3::Eigen)
+else()
+  target_link_libraries(firn_scene PUBLIC tomlplusplus::tomlplusplus Eigen3::Eigen)
+endif()
 
 add_library(firn_io src/io.cpp src/collective.cpp src/xdmf.cpp)
 target_include_directories(firn_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

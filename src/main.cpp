@@ -10,9 +10,7 @@
 #include <cstdlib>
 #include <new>
 #include <cstdio>
-#include <cstring>
-#include <fstream>
-#include <sstream>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -21,6 +19,7 @@
 #include "firn/collective.hpp"
 #include "firn/io.hpp"
 #include "firn/scene.hpp"
+#include "firn/scene_input.hpp"
 #include "firn/run.hpp"
 #include "firn/signals.hpp"
 
@@ -31,7 +30,8 @@ const char* usage =
     "            [--max-wall SECONDS] [--check] [PETSc options]\n"
     "  --set KEY=VALUE  override a scene key with a TOML value (e.g. --set time.end=0.2,\n"
     "                   --set bodies.0.upper=[0.2,0.4]); validated like the file\n"
-    "  --output DIR     write output to DIR (same as --set output.directory=\"DIR\")\n"
+    "  --output DIR     write output to DIR, the name taken literally (not a TOML string);\n"
+    "                   overrides output.directory\n"
     "  --restart WHICH  continue from a checkpoint in the output directory: latest (the newest),\n"
     "                   auto (the newest if there is one, else start afresh) or a FILE\n"
     "  --max-wall S     stop with a checkpoint (exit 4) before S wall seconds have passed\n"
@@ -42,7 +42,7 @@ const char* usage =
 struct Arguments {
   std::string scene;
   std::vector<std::string> overrides;
-  std::string output;
+  std::optional<std::string> output;  // --output DIR, as given
   std::string restart;
   std::string max_wall;
   bool check = false, help = false, ignore_limits = false;
@@ -73,6 +73,8 @@ Arguments parse_arguments(int argc, char** argv) {
       a.overrides.push_back(value("--set"));
     } else if (arg.rfind("--output", 0) == 0 && (arg.size() == 8 || arg[8] == '=')) {
       a.output = value("--output");
+      if (a.output->empty() && a.error.empty())
+        a.error = "--output needs a directory (an empty name is not one)";
     } else if (arg.rfind("--restart", 0) == 0 && (arg.size() == 9 || arg[9] == '=')) {
       a.restart = value("--restart");
       if (a.restart.empty() && a.error.empty()) a.error = "--restart needs latest, auto or a checkpoint file";
@@ -129,13 +131,7 @@ void check_unused_options() {
 /// the same SceneError.
 std::string read_scene_file(MPI_Comm comm, const std::string& path) {
   std::string text;
-  firn::run_on_root<firn::SceneError>(comm, "scene file " + path, [&] {
-    std::ifstream in(path, std::ios::binary);
-    if (!in) throw std::runtime_error(path + ": cannot read scene file (" + std::strerror(errno) + ")");
-    std::ostringstream s;
-    s << in.rdbuf();
-    text = s.str();
-  });
+  firn::run_on_root<firn::SceneError>(comm, "scene file " + path, [&] { text = firn::read_scene_file(path); });
   return firn::broadcast_string(comm, std::move(text), 0, "scene file " + path);
 }
 
@@ -161,9 +157,9 @@ int main(int argc, char** argv) {
       if (rank == 0) std::fputs(usage, stdout);
     } else {
       if (!args.error.empty()) throw firn::SceneError(args.error + "\n" + usage);
-      if (!args.output.empty()) args.overrides.push_back("output.directory=\"" + args.output + "\"");
       const std::string text = read_scene_file(comm, args.scene);
-      firn::Scene scene = firn::parse_scene(text, args.scene, args.overrides);
+      firn::Scene scene = args.output ? firn::parse_scene_with_output(text, args.scene, args.overrides, *args.output)
+                                      : firn::parse_scene(text, args.scene, args.overrides);
       if (!args.max_wall.empty()) scene.time.max_wall_seconds = parse_seconds("--max-wall", args.max_wall);
       if (scene.output.enabled) {
         // Rank 0 checks (creating nothing: bad input must leave no trace); all ranks agree.

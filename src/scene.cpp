@@ -1,23 +1,22 @@
 // Scene parsing and validation: a TOML file becomes the plain structs of scene.hpp.
 //
-// This file holds the entry points (parse_scene, load_scene), the small sections ([domain],
-// [time], [implicit], [physics], [output]) and the enums' names. The TOML layer (typed getters
-// whose errors name the file, line, key and allowed values; --set overrides) is toml_reader.hpp;
-// materials are read in scene_materials.cpp, bodies and colliders in scene_bodies.cpp.
+// This file holds the entry points (parse_scene, parse_scene_with_output, load_scene), the small
+// sections ([domain], [time], [implicit], [physics], [output]) and the enums' names. The TOML
+// layer (typed getters whose errors name the file, line, key and allowed values; --set
+// overrides) is toml_reader.hpp; what text must pass before it is parsed, and reading the file,
+// scene_input.hpp; the text of the final document (Scene::text) toml_writer.hpp. Materials are
+// read in scene_materials.cpp, bodies and colliders in scene_bodies.cpp.
 #include "firn/scene.hpp"
 
+#include "firn/scene_input.hpp"
 #include "firn/toml_reader.hpp"
+#include "firn/toml_writer.hpp"
 #include "scene_sections.hpp"
 
-#include <cerrno>
 #include <climits>
 #include <cmath>
 #include <cstdio>
-#include <cstring>
-#include <filesystem>
-#include <fstream>
 #include <limits>
-#include <sstream>
 
 namespace firn {
 
@@ -262,22 +261,25 @@ void physics_key_lines(const toml::node& node, const std::string& path, std::str
   }
 }
 
-}  // namespace
-
-Scene parse_scene(const std::string& text, const std::string& file,
-                  const std::vector<std::string>& overrides) {
+/// parse_scene and parse_scene_with_output: the overrides, then the literal output directory
+/// (if any), then the document is read.
+Scene parse(const std::string& text, const std::string& file, const std::vector<std::string>& overrides,
+            const std::string* output_directory) {
   toml::table doc = parse_document(text, file);
   for (const std::string& o : overrides) apply_override(doc, o, file);
+  if (output_directory) {
+    // A string value as it is, never parsed: its characters are the directory's name. (An
+    // [output] that is not a table is left for read_output to refuse.)
+    if (!doc.contains("output")) doc.insert("output", toml::table{});
+    if (toml::table* output = doc.get_as<toml::table>("output"))
+      output->insert_or_assign("directory", *output_directory);
+  }
 
   Scene s;
   s.file = file;
-  if (overrides.empty()) {
-    s.text = text;  // what ran, comments included
-  } else {
-    std::ostringstream os;
-    os << doc;
-    s.text = os.str() + "\n";
-  }
+  // What ran: the file itself, comments included; or, when the command line changed it, the
+  // final document (materials in their index order, so a re-run repeats this run exactly).
+  s.text = overrides.empty() && !output_directory ? text : write_toml(doc, file);
 
   const TomlReader c(file, doc);
   const toml::table empty;
@@ -299,16 +301,24 @@ Scene parse_scene(const std::string& text, const std::string& file,
   return s;
 }
 
+}  // namespace
+
+Scene parse_scene(const std::string& text, const std::string& file, const std::vector<std::string>& overrides) {
+  return parse(text, file, overrides, nullptr);
+}
+
+Scene parse_scene_with_output(const std::string& text, const std::string& file,
+                              const std::vector<std::string>& overrides, const std::string& output_directory) {
+  if (output_directory.empty())
+    throw SceneError("--output: the directory is empty (allowed: a directory path)");
+  if (const auto at = invalid_utf8_at(output_directory))
+    throw SceneError("--output: the directory name is not valid UTF-8 (byte offset " + std::to_string(*at) +
+                     "; allowed: a UTF-8 name, which scene.toml can record)");
+  return parse(text, file, overrides, &output_directory);
+}
+
 Scene load_scene(const std::string& path, const std::vector<std::string>& overrides) {
-  std::error_code ec;
-  if (std::filesystem::is_directory(path, ec))
-    throw SceneError(path + ": cannot read scene file (it is a directory)");
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw SceneError(path + ": cannot read scene file (" + std::strerror(errno) + ")");
-  std::ostringstream text;
-  text << in.rdbuf();
-  if (in.bad()) throw SceneError(path + ": cannot read scene file (read error)");
-  return parse_scene(text.str(), path, overrides);
+  return parse_scene(read_scene_file(path), path, overrides);
 }
 
 }  // namespace firn

@@ -4,6 +4,7 @@
 #include "scene_sections.hpp"
 
 #include "firn/materials/registry.hpp"
+#include "firn/toml_writer.hpp"
 
 #include <algorithm>
 #include <limits>
@@ -42,27 +43,16 @@ MaterialSpec read_material(const TomlReader& c, const std::string& name, const t
   return m;
 }
 
-/// Where an entry was written, for keeping file order (toml++ tables are sorted by key).
-/// Entries from the file come first, in file order; entries made by --set after them.
-std::pair<int, toml::source_position> written_at(const toml::key& key, const std::string& file) {
-  const toml::source_region& r = key.source();
-  if (r.begin.line > 0 && r.path && *r.path == file) return {0, r.begin};
-  return {1, {}};
-}
-
 }  // namespace
 
 std::vector<MaterialSpec> read_materials(const TomlReader& c, const std::string& file) {
   const toml::table& mats = *c.table(c.root(), "materials", "", true);
   if (mats.empty())
     c.fail(&mats, "materials", "no materials defined (allowed: at least one [materials.NAME] table)");
-  std::vector<std::pair<const toml::key*, const toml::node*>> entries;
-  for (auto&& [key, node] : mats) entries.emplace_back(&key, &node);
-  std::stable_sort(entries.begin(), entries.end(), [&](const auto& a, const auto& b) {
-    return written_at(*a.first, file) < written_at(*b.first, file);
-  });
+  // toml++ keeps a table's keys sorted; the materials' indices follow the file instead (and
+  // scene.toml, written in the same order, gives them the same indices again).
   std::vector<MaterialSpec> out;
-  for (const auto& [key, node] : entries) {
+  for (const auto& [key, node] : written_order(mats, file)) {
     const std::string name(key->str());
     const std::string p = "materials." + name;
     const toml::table* t = node->as_table();

@@ -2,6 +2,8 @@
 // getters and their errors, --set overrides and the parsing of the document.
 #include "firn/toml_reader.hpp"
 
+#include "firn/scene_input.hpp"
+
 #include <algorithm>
 #include <cctype>
 #include <climits>
@@ -43,6 +45,30 @@ std::vector<std::string> split_key(const std::string& key) {
     parts.push_back(trim(key.substr(start, dot == std::string::npos ? std::string::npos : dot - start)));
     if (dot == std::string::npos) return parts;
     start = dot + 1;
+  }
+}
+
+/// "--set KEY" as messages name an override; a very long KEY is cut short (on a character
+/// boundary), bytes that are not UTF-8 are shown as '?'.
+std::string override_label(const std::string& key) {
+  constexpr std::size_t max_shown = 60;
+  if (key.size() <= max_shown + 20) return "--set " + valid_utf8(key);
+  std::size_t cut = max_shown;
+  while (cut > 0 && (static_cast<unsigned char>(key[cut]) & 0xC0u) == 0x80u) --cut;
+  return "--set " + valid_utf8(key.substr(0, cut)) + "... (" + std::to_string(key.size()) + " bytes)";
+}
+
+/// What toml++ must not be given (scene_input.hpp): the override as a whole (size, UTF-8), and
+/// the number of parts of its key. `text` is the override as given.
+void check_override_text(const std::string& text, const std::string& file, const std::string& label) {
+  if (text.size() > max_line_bytes)
+    override_error(file, label, "the override is " + std::to_string(text.size()) + " bytes long (allowed: at most " +
+                                    std::to_string(max_line_bytes) + " bytes)");
+  if (const auto at = invalid_utf8_at(text)) {
+    char byte[8];
+    std::snprintf(byte, sizeof byte, "0x%02X", static_cast<unsigned>(static_cast<unsigned char>(text[*at])));
+    override_error(file, label, std::string("invalid UTF-8: byte ") + byte + " at byte offset " + std::to_string(*at) +
+                                    " of the override (allowed: UTF-8 text)");
   }
 }
 
@@ -297,16 +323,25 @@ std::array<double, 3> TomlReader::vector(const toml::table& t, std::string_view 
 
 void apply_override(toml::table& doc, const std::string& override, const std::string& file) {
   const std::size_t eq = override.find('=');
-  if (eq == std::string::npos)
-    override_error(file, "--set " + override, "expected KEY=VALUE (e.g. --set time.end=1.0)");
   const std::string key = trim(std::string_view(override).substr(0, eq));
-  const std::string value = trim(std::string_view(override).substr(eq + 1));
-  const std::string label = "--set " + key;
-  if (key.empty()) override_error(file, "--set " + override, "empty KEY in KEY=VALUE");
+  const std::string value = eq == std::string::npos ? "" : trim(std::string_view(override).substr(eq + 1));
+  const std::string label = override_label(key);
+  check_override_text(override, file, label);
+  if (eq == std::string::npos) override_error(file, label, "expected KEY=VALUE (e.g. --set time.end=1.0)");
+  if (key.empty()) override_error(file, override_label(override), "empty KEY in KEY=VALUE");
   const std::vector<std::string> parts = split_key(key);
+  if (parts.size() > static_cast<std::size_t>(max_nesting))
+    override_error(file, label, "the key has " + std::to_string(parts.size()) + " parts (allowed: at most " +
+                                    std::to_string(max_nesting) + ")");
   if (std::any_of(parts.begin(), parts.end(), [](const auto& s) { return s.empty(); }))
     override_error(file, label, "empty component in the dotted key");
   if (value.empty()) override_error(file, label, "missing VALUE in KEY=VALUE");
+  {
+    // The whole key with the value, as toml++ would see it from the root: its nesting counts.
+    std::string whole;
+    for (const auto& p : parts) whole += (whole.empty() ? "" : ".") + quoted_key(p);
+    if (const auto unsafe = find_unsafe_text(whole + " = " + value + "\n")) override_error(file, label, unsafe->problem);
+  }
 
   toml::node* here = &doc;
   std::string walked;
@@ -347,6 +382,13 @@ void apply_override(toml::table& doc, const std::string& override, const std::st
 }
 
 toml::table parse_document(const std::string& text, const std::string& file) {
+  // toml++ 3.3.0 can be crashed by some input: what it must not see is refused first.
+  if (text.size() > max_scene_bytes)
+    throw SceneError(file + ": the scene is " + std::to_string(text.size()) + " bytes, too large (allowed: at most " +
+                     std::to_string(max_scene_bytes) + " bytes, 4 MiB)");
+  if (const auto unsafe = find_unsafe_text(text))
+    throw SceneError(file + ":" + std::to_string(unsafe->line) + ":" + std::to_string(unsafe->column) + ": " +
+                     unsafe->problem);
   try {
     return toml::parse(text, std::string_view(file));
   } catch (const toml::parse_error& e) {

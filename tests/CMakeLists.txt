@@ -49,6 +49,7 @@ include(${CMAKE_CURRENT_SOURCE_DIR}/validation_flow_tests.cmake)
 include(${CMAKE_CURRENT_SOURCE_DIR}/implicit_tests.cmake)
 include(${CMAKE_CURRENT_SOURCE_DIR}/restart_tests.cmake)
 include(${CMAKE_CURRENT_SOURCE_DIR}/hardening_tests.cmake)
+include(${CMAKE_CURRENT_SOURCE_DIR}/hardening_scene_tests.cmake)
 
 # FIRN_MPIEXEC for every test added above (the Python drivers read it; see the top of this file).
 # APPEND keeps a test's own ENVIRONMENT entries.

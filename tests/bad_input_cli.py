@@ -12,12 +12,19 @@ dir>/out` with the fresh tmp dir as the working directory, and checks that
 Prints one PASS/FAIL line per case and exits non-zero if any case failed.
 
 The files are tests/bad_inputs/good.toml (a valid scene) with one mistake each; the same
-messages are unit-tested in tests/scene_test.cpp.
+messages are unit-tested in tests/scene_test.cpp and tests/scene_input_test.cpp. Inputs too large
+to keep in the repository (a 50,000-part dotted key, which crashed toml++ 3.3.0 with a stack
+overflow; a 4 MiB scene; a 70 KB line) are written by input_limit_cases, with the scene paths
+that are not files (a directory, a FIFO); tests/hardening_scene_cli.py runs those on 2 ranks.
 """
 import os
 import subprocess
 import sys
 import tempfile
+
+import firn_run
+
+LIMITS = "(allowed: at most 64 levels: table-header and dotted-key parts, arrays, inline tables)"
 
 # file (in BAD_INPUTS_DIR) -> substrings stderr must contain
 FILE_CASES = {
@@ -74,6 +81,23 @@ FILE_CASES = {
                                "allowed: max_wall_seconds >= 0"],
 }
 
+# What toml++ 3.3.0 must not see (src/scene_input.cpp): refused before it is parsed. (Also run
+# on 2 ranks by tests/hardening_scene_cli.py.)
+LIMIT_FILE_CASES = {
+    "table_header_paren.toml": ["table_header_paren.toml:44:2: TOML syntax error: expected a key in the table "
+                                "header, saw '('"],
+    "invalid_utf8.toml": ["invalid_utf8.toml:2:17: invalid UTF-8: byte 0xFF at byte offset 105 (allowed: UTF-8 text)"],
+    "deep_dotted_key.toml": ["deep_dotted_key.toml:45:", "nested at least 67 deep " + LIMITS],
+    "deep_table_header.toml": ["deep_table_header.toml:44:", "nested at least 65 deep " + LIMITS],
+    "deep_array.toml": ["deep_array.toml:45:68:", "nested 65 deep " + LIMITS],
+    "array_close_brace.toml": ["array_close_brace.toml:37:11: TOML syntax error: expected a value or ']' in the "
+                               "array, saw '}'"],
+    # toml++ asks whether U+01FF is whitespace: undefined behaviour (found by the fuzzer)
+    "non_ascii_key.toml": ["non_ascii_key.toml:45:2: TOML syntax error: '\u01ff' outside a string or comment "
+                           "(allowed there: ASCII only)"],
+}
+FILE_CASES.update(LIMIT_FILE_CASES)
+
 # name -> (--set arguments applied to good.toml, substrings stderr must contain)
 SET_CASES = {
     "set_index_out_of_range": (["bodies.5.upper=[0.2,0.4]"],
@@ -90,6 +114,20 @@ SET_CASES = {
                                    ["good.toml: --set implicit.max_newton", 'needs time.integrator = "implicit"']),
 }
 
+LIMIT_SET_CASES = {
+    # A 50,000-part key crashed toml++ 3.3.0 (a stack overflow); the message shows the key cut short.
+    "set_key_50000_parts": ([".".join(["a"] * 50000) + "=1"],
+                            ["good.toml: --set a.a.a.a", "... (99999 bytes): the override is 100001 bytes long "
+                             "(allowed: at most 65536 bytes)"]),
+    "set_key_100_parts": ([".".join(["a"] * 100) + "=1"],
+                          ["good.toml: --set a.a.a.a", "the key has 100 parts (allowed: at most 64)"]),
+    "set_value_deep": (["physics.x=" + "[" * 70 + "]" * 70], ["good.toml: --set physics.x: ", "nested 65 deep " + LIMITS]),
+    # \udcff: the byte 0xFF on the command line (os.fsencode's surrogateescape)
+    "set_invalid_utf8": (['time.end="\udcff"'], ["good.toml: --set time.end: invalid UTF-8: byte 0xFF at byte "
+                                                 "offset 10 of the override (allowed: UTF-8 text)"]),
+}
+SET_CASES.update(LIMIT_SET_CASES)
+
 # name -> (PETSc options after good.toml, substrings stderr must contain). An option nothing
 # reads is an error (src/main.cpp), also under the implicit solver's prefix with the explicit one.
 OPTION_CASES = {
@@ -99,18 +137,56 @@ OPTION_CASES = {
 TIMEOUT_SECONDS = 120
 
 
-def run_case(name, firn, args, expected, output=None):
-    """Runs firn in a fresh empty directory; returns a list of problems (empty = pass)."""
+def input_limit_cases(good, scratch):
+    """(name, firn arguments, expected stderr parts) for the limits on the scene file that need
+    inputs written at run time (into the directory `scratch`): sizes the repository should not
+    hold, a directory and a FIFO as the scene."""
+    text = open(good, encoding="utf-8").read()
+
+    def scene(name, extra):
+        path = os.path.join(scratch, name)
+        with open(path, "w", encoding="utf-8") as f:
+            f.write(text + extra)
+        return path
+
+    lines = text.count("\n")
+    dotted_50000 = scene("dotted_key_50000.toml", "[output.x]\n" + ".".join(["a"] * 50000) + " = 1\n")
+    dotted_30000 = scene("dotted_key_30000.toml", "[output.x]\n" + ".".join(["a"] * 30000) + " = 1\n")
+    long_line = scene("long_line.toml", "# " + "x" * 70000 + "\n")
+    too_large = scene("too_large.toml", ("# " + "x" * 1000 + "\n") * 4200)
+    fifo = os.path.join(scratch, "fifo.toml")
+    os.mkfifo(fifo)
+    return [
+        ("dotted_key_50000", [dotted_50000], [dotted_50000 + ":%d:1: line %d is 100003 bytes long "
+                                              "(allowed: at most 65536 bytes per line)" % (lines + 2, lines + 2)]),
+        ("dotted_key_30000", [dotted_30000], [dotted_30000 + ":%d:" % (lines + 2), "nested at least 67 deep " + LIMITS]),
+        ("long_line", [long_line], [long_line + ":%d:1: line %d is 70002 bytes long" % (lines + 1, lines + 1)]),
+        ("too_large", [too_large], [too_large + ": the scene file is %d bytes, too large (allowed: at most 4194304 "
+                                    "bytes, 4 MiB)" % os.path.getsize(too_large)]),
+        ("scene_is_directory", [scratch], [scratch + ": is a directory, not a scene file (allowed: a regular file)"]),
+        ("scene_is_fifo", [fifo], [fifo + ": is a FIFO (named pipe), not a scene file (allowed: a regular file)"]),
+    ]
+
+
+def run_case(name, firn, args, expected, output=None, ranks=None, timeout=TIMEOUT_SECONDS):
+    """Runs firn in a fresh empty directory (under mpirun on `ranks` ranks if given); returns a
+    list of problems (empty = pass)."""
     with tempfile.TemporaryDirectory(prefix="firn_bad_input_") as tmp:
         out = output if output is not None else os.path.join(tmp, "out")
         cmd = [firn] + args + ["--output", out]
+        env = None
+        if ranks:
+            cmd, env = firn_run.firn_command(firn, ranks, cmd[1:]), firn_run.mpi_env()
         try:
-            proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True, timeout=TIMEOUT_SECONDS)
+            proc = subprocess.run(cmd, cwd=tmp, env=env, capture_output=True, text=True, errors="replace",
+                                  timeout=timeout)
         except subprocess.TimeoutExpired:
-            return ["timed out after %d s: %s" % (TIMEOUT_SECONDS, " ".join(cmd))]
+            return ["timed out after %d s: %s" % (timeout, " ".join(cmd)[:300])]
         problems = []
         if proc.returncode != 1:
             problems.append("exit status %d, expected 1 (bad input)" % proc.returncode)
+        if proc.stderr.count("firn: error:") != 1:
+            problems.append("%d error messages, expected one (rank 0's)" % proc.stderr.count("firn: error:"))
         for part in expected:
             if part not in proc.stderr:
                 problems.append("stderr lacks %r" % part)
@@ -120,7 +196,7 @@ def run_case(name, firn, args, expected, output=None):
         if left:
             problems.append("files written to the working directory: %s" % ", ".join(sorted(left)))
         if problems:
-            problems.append("command: %s\n    stderr: %s" % (" ".join(cmd), proc.stderr.strip()[:2000]))
+            problems.append("command: %s\n    stderr: %s" % (" ".join(cmd)[:300], proc.stderr.strip()[:2000]))
         return problems
 
 
@@ -145,6 +221,9 @@ def main():
     cases.append(("missing_scene_file", [missing], [missing, "cannot read scene file"], None))
     # A valid scene, but the output directory cannot be created (/proc refuses new entries).
     cases.append(("unwritable_output", [good], ["/proc/firn_cannot_write"], "/proc/firn_cannot_write/out"))
+    scratch = tempfile.TemporaryDirectory(prefix="firn_bad_input_files_")
+    for name, args, expected in input_limit_cases(good, scratch.name):
+        cases.append((name, args, expected, None))
 
     # Every bad file must be covered by the table (a new file without expectations is a bug).
     listed = set(FILE_CASES) | {"good.toml"}

@@ -45,10 +45,10 @@ def mpi_env(**extra):
     return env
 
 
-def run(cmd, timeout, env=None):
-    """Run `cmd`; returns (CompletedProcess, wall seconds)."""
+def run(cmd, timeout, env=None, cwd=None):
+    """Run `cmd` (in the directory `cwd`, if given); returns (CompletedProcess, wall seconds)."""
     t0 = time.time()
-    p = subprocess.run(cmd, env=env or mpi_env(), capture_output=True, text=True, timeout=timeout)
+    p = subprocess.run(cmd, env=env or mpi_env(), cwd=cwd, capture_output=True, text=True, timeout=timeout)
     wall = time.time() - t0
     print("$", " ".join(cmd), f"-> {p.returncode} ({wall:.1f} s)", flush=True)
     if p.returncode != 0:
@@ -66,6 +66,27 @@ def run_or_exit(cmd, timeout):
         print("FAIL: firn exited with", p.returncode)
         sys.exit(1)
     return p
+
+
+def check_main(checks, doc):
+    """The main of a driver run as `DRIVER CHECK FIRN WORKDIR [--ranks N]` (doc: its usage):
+    checks[CHECK](args, workdir, failures) in WORKDIR, emptied first, with args.firn absolute and
+    args.ranks (default 2); returns the exit status of verdict."""
+    import argparse
+    import shutil
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("check", choices=sorted(checks))
+    ap.add_argument("firn")
+    ap.add_argument("workdir")
+    ap.add_argument("--ranks", type=int, default=2)
+    args = ap.parse_args()
+    args.firn = os.path.abspath(args.firn)
+    work = os.path.abspath(args.workdir)
+    shutil.rmtree(work, ignore_errors=True)
+    os.makedirs(work)
+    failures = []
+    checks[args.check](args, work, failures)
+    return verdict(failures)
 
 
 def verdict(failures, no_check=False):

@@ -25,7 +25,6 @@ import argparse
 import math
 import os
 import re
-import shutil
 import subprocess
 import sys
 
@@ -349,23 +348,7 @@ def check_column_collapse(args, work, failures):
     check_band("final height H_inf/L0", hb / case.l0, ha / case.l0, -0.10, 0.10, failures)
 
 
-def main():
-    checks = {"retry_stop": check_retry_stop, "retry_succeed": check_retry_succeed,
-              "petsc_options": check_petsc_options, "snowball": check_snowball,
-              "column_collapse": check_column_collapse}
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("check", choices=sorted(checks))
-    ap.add_argument("firn")
-    ap.add_argument("workdir")
-    ap.add_argument("--ranks", type=int, default=2)
-    args = ap.parse_args()
-    args.firn = os.path.abspath(args.firn)
-    shutil.rmtree(args.workdir, ignore_errors=True)
-    os.makedirs(args.workdir)
-    failures = []
-    checks[args.check](args, args.workdir, failures)
-    return firn_run.verdict(failures)
-
-
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(firn_run.check_main({"retry_stop": check_retry_stop, "retry_succeed": check_retry_succeed,
+                                  "petsc_options": check_petsc_options, "snowball": check_snowball,
+                                  "column_collapse": check_column_collapse}, __doc__))

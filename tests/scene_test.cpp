@@ -1,13 +1,26 @@
 // Unit tests of the scene parser (src/scene.cpp): good scenes parse to the right values, every
 // kind of bad input is a SceneError whose message names the key path and the line, --set
-// overrides, and the particle lattice count.
+// overrides, the particle lattice count, the scene text a run stores (toml_writer.hpp), and the
+// limits on the text before it is parsed (scene_input.hpp).
 #include "firn/scene.hpp"
+#include "firn/scene_input.hpp"
+#include "firn/toml_reader.hpp"
+#include "firn/toml_writer.hpp"
 
 #include <gtest/gtest.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
+#include <algorithm>
+#include <chrono>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <filesystem>
+#include <fstream>
+#include <future>
 #include <initializer_list>
+#include <iterator>
 #include <string>
 #include <vector>
 
@@ -302,7 +315,7 @@ TEST(SceneErrors, DirectoryIsNotAScene) {
     firn::load_scene("/tmp");
     FAIL() << "expected a SceneError";
   } catch (const SceneError& e) {
-    EXPECT_HAS(e.what(), "/tmp: cannot read scene file (it is a directory)");
+    EXPECT_EQ(std::string(e.what()), "/tmp: is a directory, not a scene file (allowed: a regular file)");
   }
 }
 
@@ -956,3 +969,415 @@ TEST(SceneImplicit, NeedsTheImplicitIntegrator) {
                {"time.integrator=\"explicit\""});
   expect_error("implicit = 3\n" + std::string(kPlastic), {"scene.toml:1:12: implicit: 3 is an integer, expected a table"});
 }
+
+// --- Scene::text: the final document written back (toml_writer.hpp) -------------------------
+// What a run stores as scene.toml when the command line changed the scene. Re-running it must
+// repeat the run exactly: the same document (parse(write(doc)) == doc), and the materials in the
+// same order (their indices are the particles' `material`).
+
+namespace {
+
+namespace fs = std::filesystem;
+
+/// `text` parsed, with the overrides applied, as the scene parser does it.
+toml::table document(const std::string& text, const std::string& file, const std::vector<std::string>& overrides) {
+  toml::table doc = firn::parse_document(text, file);
+  for (const auto& o : overrides) firn::apply_override(doc, o, file);
+  return doc;
+}
+
+/// parse(write(doc)) == doc, and writing again gives the same text.
+void expect_round_trip(const toml::table& doc, const std::string& file) {
+  const std::string text = firn::write_toml(doc, file);
+  toml::table again;
+  try {
+    again = firn::parse_document(text, file);
+  } catch (const SceneError& e) {
+    ADD_FAILURE() << file << ": the written text does not parse: " << e.what() << "\n" << text;
+    return;
+  }
+  EXPECT_TRUE(again == doc) << file << ": the written text parses to another document:\n" << text;
+  EXPECT_EQ(firn::write_toml(again, file), text) << file;
+}
+
+std::vector<std::string> names_of(const firn::Scene& s) {
+  std::vector<std::string> names;
+  for (const auto& m : s.materials) names.push_back(m.name);
+  return names;
+}
+
+}  // namespace
+
+TEST(SceneText, RepositoryScenesRoundTripWithOverrides) {
+  const std::vector<std::vector<std::string>> override_sets = {
+      {},
+      {"time.end=0.5", "output.interval=0.125", "bodies.0.jitter=0.3"},
+      {"domain.friction=0.1", "output.directory=\"a\\\\new \\\"q\\\"\\tö雪\"", "physics.sort_interval=7",
+       "materials.aaa_new={model=\"fluid\", density=997.5}"},
+  };
+  int scenes = 0;
+  for (const char* dir : {"inputs", "tests/scenes"}) {
+    for (const auto& entry : fs::directory_iterator(fs::path(FIRN_REPO_DIR) / dir)) {
+      if (entry.path().extension() != ".toml") continue;
+      ++scenes;
+      const std::string file = entry.path().string();
+      std::ifstream in(file);
+      const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+      for (const auto& overrides : override_sets) {
+        SCOPED_TRACE(file + " with " + std::to_string(overrides.size()) + " overrides");
+        expect_round_trip(document(text, file, overrides), file);
+        // The scene itself: the stored text, re-read without the overrides, is the same scene
+        // (every key but [output] in physics_keys, the materials in the same order).
+        const firn::Scene s = firn::parse_scene(text, file, overrides);
+        const firn::Scene again = firn::parse_scene(s.text, file);
+        EXPECT_EQ(again.physics_keys, s.physics_keys);
+        EXPECT_EQ(names_of(again), names_of(s));
+        EXPECT_EQ(again.output.directory, s.output.directory);
+        EXPECT_EQ(again.text, s.text);
+      }
+    }
+  }
+  EXPECT_GE(scenes, 10);
+}
+
+TEST(SceneText, MaterialsKeepTheirIndicesOutOfAlphabeticalOrder) {
+  std::string text = edit(example, "[materials.jelly]", "[materials.zinc]");
+  text = edit(text, "[materials.water]", "[materials.apple]");
+  text = edit(text, "material = \"jelly\"", "material = \"zinc\"");
+  text = edit(text, "material = \"water\"", "material = \"apple\"");
+  const firn::Scene s = parse(text, {"time.end=0.25"});
+  ASSERT_EQ(names_of(s), (std::vector<std::string>{"zinc", "apple"}));
+  const firn::Scene again = parse(s.text);
+  EXPECT_EQ(names_of(again), names_of(s));
+  EXPECT_EQ(again.bodies[0].material, 0);
+  EXPECT_EQ(again.bodies[1].material, 1);
+  EXPECT_EQ(again.physics_keys, s.physics_keys);
+  // A material added by --set comes after the file's, and stays there.
+  const firn::Scene added = parse(text, {"materials.beech={model=\"fluid\"}"});
+  EXPECT_EQ(names_of(added), (std::vector<std::string>{"zinc", "apple", "beech"}));
+  EXPECT_EQ(names_of(parse(added.text)), names_of(added));
+}
+
+TEST(SceneText, ValuesAreWrittenExactly) {
+  const std::string text = R"(top = 1
+"quoted key" = "a\"b\\c\td\ne\u0001f\u007Fg é 雪"
+"" = "empty key"
+"ö" = 'literal \ stays'
+floats = [0.1, -0.0, 2.0, 1e300, 5e-324, 1e-5, 1e16, 123456789.125, 0.30000000000000004, inf, -inf]
+ints = [0, -1, 9223372036854775807, -9223372036854775808, 0x1F]
+flags = [true, false]
+when = [1979-05-27, 07:32:00.25, 1979-05-27T07:32:00Z, 1979-05-27T00:32:00.5-07:00, 1979-05-27T07:32:00]
+nested = [[1, 2], [], [[3.5]], ["x", {a = 1}]]
+long = [1.5, 2.5, 3.5, 4.5, 5.5, 6.5, 7.5, 8.5, 9.5, 10.5, [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]]
+point = { x = 1.0, y = { z = "deep" }, e = {} }
+[empty]
+[a.b.c]
+d = 1
+[[arr]]
+name = "first"
+[arr.sub]
+k = 1
+[[arr.inner]]
+v = 1
+[[arr.inner]]
+v = 2
+[[arr]]
+name = "second"
+[z]
+"a.b" = 2
+)";
+  const toml::table doc = firn::parse_document(text, "values.toml");
+  expect_round_trip(doc, "values.toml");
+  const std::string out = firn::write_toml(doc, "values.toml");
+  // Floats look like floats; integers like integers; keys quoted only when they must be.
+  EXPECT_HAS(out, "floats = [\n  0.1,\n  -0.0,\n  2.0,\n  1e+300,\n");
+  EXPECT_HAS(out, "  0.30000000000000004,\n  inf,\n  -inf,\n]");
+  EXPECT_HAS(out, "ints = [0, -1, 9223372036854775807, -9223372036854775808, 31]");
+  EXPECT_HAS(out, "\"quoted key\" = \"a\\\"b\\\\c\\td\\ne\\u0001f\\u007Fg é 雪\"");
+  EXPECT_HAS(out, "\"\" = \"empty key\"");
+  EXPECT_HAS(out, "\"ö\" = \"literal \\\\ stays\"");
+  EXPECT_HAS(out, "when = [1979-05-27, 07:32:00.25, 1979-05-27T07:32:00Z, 1979-05-27T00:32:00.5-07:00, 1979-05-27T07:32:00]");
+  EXPECT_HAS(out, "nested = [[1, 2], [], [[3.5]], [\"x\", { a = 1 }]]");
+  EXPECT_HAS(out, "[point]\nx = 1.0\n\n[point.y]\nz = \"deep\"\n\n[point.e]\n");  // inline in the file
+  EXPECT_HAS(out, "[empty]\n");
+  EXPECT_HAS(out, "[[arr]]\nname = \"first\"\n\n[arr.sub]\nk = 1\n\n[[arr.inner]]\nv = 1\n\n[[arr.inner]]\nv = 2\n\n[[arr]]\nname = \"second\"\n");
+  EXPECT_HAS(out, "[z]\n\"a.b\" = 2\n");
+  // In file order, not toml++'s alphabetical order.
+  EXPECT_LT(out.find("top = 1"), out.find("\"quoted key\""));
+  EXPECT_LT(out.find("[empty]"), out.find("[z]"));
+  // nan reads back as nan.
+  const toml::table nan = firn::parse_document(firn::write_toml(firn::parse_document("x = nan\n", "n.toml"), "n.toml"), "n.toml");
+  EXPECT_TRUE(std::isnan(nan["x"].value<double>().value_or(0.0)));
+}
+
+TEST(SceneText, RandomDoublesReadBackBitForBit) {
+  std::uint64_t state = 0x9E3779B97F4A7C15ull;
+  int checked = 0;
+  for (int k = 0; k < 5000; ++k) {
+    state ^= state << 13;
+    state ^= state >> 7;
+    state ^= state << 17;
+    double x;
+    std::memcpy(&x, &state, sizeof x);
+    if (!std::isfinite(x)) continue;
+    toml::table doc;
+    doc.insert("x", x);
+    const toml::table again = firn::parse_document(firn::write_toml(doc, "r.toml"), "r.toml");
+    const double y = again["x"].value<double>().value_or(std::nan(""));
+    ASSERT_EQ(std::memcmp(&x, &y, sizeof x), 0) << firn::write_toml(doc, "r.toml");
+    ++checked;
+  }
+  EXPECT_GT(checked, 4000);
+}
+
+TEST(SceneText, OutputDirectoryIsTakenLiterally) {
+  for (const std::string dir : {"a\\new", "o\\tx", "a\"b", "with space", "tab\there", "ö/雪", "C:\\new"}) {
+    const firn::Scene s = firn::parse_scene_with_output(example, "scene.toml", {"time.end=0.25"}, dir);
+    EXPECT_EQ(s.output.directory, dir);
+    const firn::Scene again = parse(s.text);
+    EXPECT_EQ(again.output.directory, dir);
+    EXPECT_EQ(again.physics_keys, s.physics_keys);
+  }
+  // No [output] in the file, and no overrides: the table is made, the rest is the file's.
+  const std::string no_output = example.substr(0, example.find("[output]"));
+  const firn::Scene s = firn::parse_scene_with_output(no_output, "scene.toml", {}, "x");
+  EXPECT_EQ(parse(s.text).output.directory, "x");
+  EXPECT_EQ(parse(s.text).output.interval, 0.01);
+  try {
+    firn::parse_scene_with_output(example, "scene.toml", {}, "");
+    ADD_FAILURE() << "an empty --output was accepted";
+  } catch (const SceneError& e) {
+    EXPECT_HAS(e.what(), "--output: the directory is empty (allowed: a directory path)");
+  }
+  try {
+    firn::parse_scene_with_output(example, "scene.toml", {}, "bad\xff");
+    ADD_FAILURE() << "a --output that is not UTF-8 was accepted";
+  } catch (const SceneError& e) {
+    EXPECT_HAS(e.what(), "--output: the directory name is not valid UTF-8 (byte offset 3");
+  }
+}
+
+// --- what text must pass before toml++ parses it (scene_input.hpp) ----------------------------
+// Size, line length, UTF-8, control characters, nesting depth, and the invalid TOML on which
+// toml++ 3.3.0 fails an assertion or reaches undefined behaviour; the same for --set overrides;
+// and reading the scene file (not a regular file, too large). Inputs that crashed toml++ (a
+// 50,000-part dotted key: a stack overflow) must be clean SceneErrors.
+
+namespace {
+
+/// "a.a.a...": a dotted key of n parts.
+std::string dotted(int n, const std::string& part = "a") {
+  std::string key = part;
+  for (int k = 1; k < n; ++k) key += "." + part;
+  return key;
+}
+
+bool accepted(const std::string& text) { return !firn::find_unsafe_text(text).has_value(); }
+
+/// Each text's SceneError holds its part of the message.
+void expect_errors(std::initializer_list<std::pair<std::string, std::string>> cases) {
+  for (const auto& [text, part] : cases) EXPECT_HAS(error_of(text), part) << "for the text: " << text.substr(0, 200);
+}
+
+TEST(SceneLimits, ValidScenesPass) {
+  EXPECT_NO_THROW(parse(example));
+  // Strings and comments hold anything without counting: dots, brackets, quotes, '#'.
+  EXPECT_TRUE(accepted("a = \"" + std::string(200, '[') + dotted(200) + "\" # " + std::string(100, '{') + "\n"));
+  EXPECT_TRUE(accepted("a = '''" + dotted(100) + "\n[[[" + dotted(100) + "''' \n[b]\nc = 1\n"));
+  EXPECT_TRUE(accepted("a = \"\"\"x\"\"\"\"\nb = \"\"\"\\\"\"\"\"\n[c]\n"));  // quotes next to the delimiter
+  EXPECT_TRUE(accepted("\"" + dotted(100) + "\" = 1\n"));  // one quoted key
+  // Numbers' decimal points are not key parts: a long array of floats passes.
+  std::string floats = "a = [";
+  for (int k = 0; k < 500; ++k) floats += "1.5, ";
+  EXPECT_TRUE(accepted(floats + "2.5]\n"));
+  // Exactly at the limits.
+  EXPECT_TRUE(accepted(dotted(firn::max_nesting) + " = 1\n"));
+  EXPECT_TRUE(accepted("[" + dotted(firn::max_nesting - 1) + "]\nb = 1\n"));
+  EXPECT_TRUE(accepted("a = " + std::string(firn::max_nesting - 1, '[') + std::string(firn::max_nesting - 1, ']') + "\n"));
+  EXPECT_TRUE(accepted("# " + std::string(firn::max_line_bytes - 2, 'x') + "\nb = 1\n"));
+  // UTF-8 in strings, keys and comments.
+  EXPECT_TRUE(accepted("\"ö雪\" = \"é 😀\" # ü\n"));
+}
+
+TEST(SceneLimits, DeepDottedKeysAndHeadersAreRefused) {
+  // 50,000 parts crashed toml++ 3.3.0 with a stack overflow (SIGSEGV, no message): 100 KB on one
+  // line, longer than a line may be. 30,000 parts fit a line, and are too deep.
+  EXPECT_EQ(error_of(dotted(50000) + " = 1\n"), "scene.toml:1:1: line 1 is 100003 bytes long (allowed: at most 65536 bytes per line)");
+  for (const std::string& text : {dotted(30000) + " = 1\n", "[" + dotted(30000) + "]\n", "[[" + dotted(30000) + "]]\n",
+                                  example + "[domain.faces]\n" + dotted(30000) + " = 1\n"}) {
+    const std::string msg = error_of(text);
+    EXPECT_HAS(msg, "scene.toml:");
+    EXPECT_HAS(msg, "keys, tables, arrays and inline tables nested at least 6");
+    EXPECT_HAS(msg, " deep (allowed: at most 64 levels");
+    EXPECT_LT(msg.size(), 400u);
+  }
+  expect_errors({
+      {dotted(firn::max_nesting + 1) + " = 1\n", "scene.toml:1:"},
+      {"[" + dotted(40) + "]\n" + dotted(30) + " = 1\n", "scene.toml:2:"},  // header + key
+      {"a = " + std::string(100, '[') + std::string(100, ']') + "\n", "scene.toml:1:"},
+      {"a = " + std::string(70, '{') + "\n", "nested"},
+  });
+  // Inline tables with dotted keys inside: their parts add up.
+  std::string inl = "a = ";
+  for (int k = 0; k < 10; ++k) inl += dotted(8) + " = {";
+  EXPECT_HAS(error_of(inl + "\n"), "nested");
+}
+
+TEST(SceneLimits, SizeLineLengthAndUtf8) {
+  const std::string big = example + "# " + std::string(1000, 'x') + "\n";
+  std::string huge;
+  while (huge.size() <= firn::max_scene_bytes) huge += big;
+  EXPECT_HAS(error_of(huge), "scene.toml: the scene is " + std::to_string(huge.size()) +
+                                 " bytes, too large (allowed: at most 4194304 bytes, 4 MiB)");
+  const std::string line = std::to_string(std::count(example.begin(), example.end(), '\n') + 1);
+  EXPECT_EQ(error_of(example + "# " + std::string(70000, 'x') + "\n"),
+            "scene.toml:" + line + ":1: line " + line + " is 70002 bytes long (allowed: at most 65536 bytes per line)");
+  EXPECT_EQ(error_of("a = 1\n# bad \xff byte\n"),
+            "scene.toml:2:7: invalid UTF-8: byte 0xFF at byte offset 12 (allowed: UTF-8 text)");
+  // Control characters (but tab and line ends): a NUL in a date-time failed an assertion in
+  // toml++'s parse_time (found by the fuzzer).
+  EXPECT_EQ(error_of(std::string("d = 1979-05-27T\0\0\0\0\007:32:00Z\n", 32)),
+            "scene.toml:1:16: TOML syntax error: control character U+0000 (allowed: tab and line ends; in a string, "
+            "an escape such as \\u0000)");
+  expect_errors({
+      {"a = 1 # \x7f\n", "scene.toml:1:9: TOML syntax error: control character U+007F"},
+      {"a = \"\x1b[0m\"\n", "scene.toml:1:6: TOML syntax error: control character U+001B"},
+      {"a = 1\f\n", "control character U+000C"},
+  });
+  EXPECT_TRUE(accepted("a\t=\t\"tab\there\"\r\nb = 2\r\n"));
+  // Overlong forms, surrogates, beyond U+10FFFF, stray continuation and truncated sequences.
+  for (const std::string bad : {"\xc0\xaf", "\xe0\x80\xaf", "\xed\xa0\x80", "\xf4\x90\x80\x80", "\x80", "\xe9", "\xf0\x9f\x98"}) {
+    const std::string msg = error_of("a = \"" + bad + "\"\n");
+    EXPECT_HAS(msg, "scene.toml:1:6: invalid UTF-8: byte 0x");
+    EXPECT_HAS(msg, "at byte offset 5");
+  }
+}
+
+// Invalid TOML on which toml++ 3.3.0's parser fails an assertion or reaches undefined behaviour
+// (each found by the fuzzer or at the assertion's call site): refused first, with its place.
+TEST(SceneLimits, InvalidTomlThatTomlppMishandles) {
+  expect_errors({
+      // `[(`: the assertion in parse_key (undefined behaviour where assertions are assumptions).
+      {"[(", "scene.toml:1:2: TOML syntax error: expected a key in the table header, saw '(' "
+             "(allowed: a bare key A-Za-z0-9_- or a quoted key)"},
+      {"[[ =]]\n", "scene.toml:1:4: TOML syntax error: expected a key in the table header, saw '='"},
+      {"a = 1\n  [\n", "scene.toml:2:4: TOML syntax error: expected a key in the table header, saw the end of the line"},
+      {"[[[a]]]\n", "saw '['"},
+      {"[ö]\n", "saw 'ö'"},
+      {"[", "the table header has no key"},
+      // '}' where an array expects a value: !is_value_terminator in parse_value (center = [}0.7, 0.25]).
+      {"center = [}0.7, 0.25]\n", "scene.toml:1:11: TOML syntax error: expected a value or ']' in the array, saw '}'"},
+      {"a = [1, }\n", "scene.toml:1:9:"},
+      {"a = [[1], [\n  # comment\n  }]]\n", "scene.toml:3:3:"},
+      {"a = {b = [ }\n", "scene.toml:1:12:"},
+      // A date and 'T' without a time: parse_time assumes a digit (1980-05-27Tttt).
+      {"d = 1980-05-27Tttt27:32:00\n", "scene.toml:1:16: TOML syntax error: expected the time after 'T' in a date-time, saw 't'"},
+      {"d = [1980-05-27t:]\n", "scene.toml:1:17:"},
+      {"d = 1980-05-27T", "saw the end of the text"},
+      // A date, a blank and one digit: parse_value reads on past it (0200-05-02 0).
+      {"d =0200-05-02 0\n", "scene.toml:1:15: TOML syntax error: expected a time after the date, saw '0' alone"},
+      {"d = [1980-05-27 1]\n", "scene.toml:1:17:"},
+      // Non-ASCII where toml++ asks whether it is whitespace: is_non_ascii_horizontal_whitespace
+      // reaches an "unreachable" branch for most of U+00A1..U+0499 and more (r, U+01FF).
+      {"r\xc7\xbf", "scene.toml:1:2: TOML syntax error: '\xc7\xbf' outside a string or comment (allowed there: ASCII only)"},
+      {"a = 1 é\n", "scene.toml:1:7: TOML syntax error: 'é' outside a string or comment"},
+      {"[a é]\n", "scene.toml:1:4: TOML syntax error: 'é'"},
+      {"a = [1,\n é]\n", "scene.toml:2:2:"},
+      // ... as it reads a number's or date's characters to a terminator, quotes included
+      // (nd=0"nodes"erials.beech={model="fluidal\xef\xbb\xaf = -1.0]) ...
+      {"nd=0\"nodes\"x={model=\"fluidal\xef\xbb\xaf = -1.0]\n", "scene.toml:1:29: TOML syntax error: '\xef\xbb\xaf'"},
+      {"a = 0.'é'\n", "scene.toml:1:8:"},
+      {"a = 1979-05-27 0\"é\"\n", "scene.toml:1:18:"},
+      // ... and in a multi-line basic string, right after a backslash or a line-ending backslash.
+      {R"(a = """\é""")", "scene.toml:1:9: TOML syntax error: 'é' after a backslash in a multi-line string"},
+      {"a = \"\"\"x\\\n   \n  雪\"\"\"\n", "scene.toml:3:3: TOML syntax error: '雪' after a backslash"},
+  });
+  // Valid TOML around them passes: '[' in a value is an array; non-ASCII in strings and comments;
+  // dates and times; a byte-order mark.
+  for (const std::string& text :
+       {std::string("a = [\n[1],\n]\n"), std::string("a = [{}, { b = [1, 2,], c = {} }, [],]\nd = { e = [] }\n"),
+        std::string("d = [1980-05-27T07:32:00Z, 1980-05-27t07:32:00, 1980-05-27 07:32:00, 1980-05-27]\n"
+                    "e = 1980-05-27 # 1\n"),
+        std::string("a = [1,\"é\"]\nb = 1 # é\nc = 1979-05-27 # é\nd = -1.5e3 # \"é\"\n"),
+        std::string("\xEF\xBB\xBF" R"(a = "é" # ö
+b = '''雪
+'''
+c = """x\
+  y é"""
+d = "\u00e9"
+"ö" = 1
+)")})
+    EXPECT_TRUE(accepted(text)) << text;
+}
+
+TEST(SceneLimits, OverridesAreCheckedToo) {
+  // A long --set key crashed toml++ too.
+  EXPECT_HAS(error_of(example, {dotted(50000) + "=1"}), "bytes long (allowed: at most 65536 bytes)");
+  EXPECT_LT(error_of(example, {dotted(50000) + "=1"}).size(), 300u);  // the key is cut short in the message
+  EXPECT_HAS(error_of(example, {dotted(20000) + "=1"}), "scene.toml: --set a.a.a.a");
+  EXPECT_HAS(error_of(example, {dotted(20000) + "=1"}), "the key has 20000 parts (allowed: at most 64)");
+  EXPECT_HAS(error_of(example, {"domain.x=" + std::string(70, '[') + std::string(70, ']')}),
+             "scene.toml: --set domain.x: keys, tables, arrays and inline tables nested");
+  // The key's parts count with the value's nesting.
+  EXPECT_HAS(error_of(example, {dotted(40) + "=" + std::string(30, '[') + std::string(30, ']')}), "nested");
+  EXPECT_EQ(error_of(example, {"time.end=\"\xff\""}),
+            "scene.toml: --set time.end: invalid UTF-8: byte 0xFF at byte offset 10 of the override (allowed: UTF-8 text)");
+  EXPECT_EQ(error_of(example, {"time.\xfe=1"}),
+            "scene.toml: --set time.?: invalid UTF-8: byte 0xFE at byte offset 5 of the override (allowed: UTF-8 text)");
+  EXPECT_HAS(error_of(example, {"time.end=" + std::string(70000, '1')}), "bytes long (allowed: at most 65536 bytes)");
+}
+
+// --- the scene file ----------------------------------------------------------------------------
+
+
+struct TempDir {
+  fs::path path;
+  TempDir() {
+    std::string templ = (fs::temp_directory_path() / "firn_scene_input_XXXXXX").string();
+    path = mkdtemp(templ.data());
+  }
+  ~TempDir() { fs::remove_all(path); }
+};
+
+std::string load_error(const std::string& path) {
+  try {
+    firn::load_scene(path);
+  } catch (const SceneError& e) {
+    return e.what();
+  }
+  ADD_FAILURE() << "expected a SceneError";
+  return "";
+}
+
+TEST(SceneFile, NotARegularFile) {
+  TempDir dir;
+  EXPECT_EQ(load_error(dir.path.string()), dir.path.string() + ": is a directory, not a scene file (allowed: a regular file)");
+  // A FIFO: refused at once, never opened for a read that would wait for a writer.
+  const std::string fifo = (dir.path / "scene.toml").string();
+  ASSERT_EQ(mkfifo(fifo.c_str(), 0600), 0);
+  auto result = std::async(std::launch::async, [&] { return load_error(fifo); });
+  ASSERT_EQ(result.wait_for(std::chrono::seconds(10)), std::future_status::ready)
+      << "load_scene blocked on a FIFO";  // (the test cannot recover from this: the thread stays)
+  EXPECT_EQ(result.get(), fifo + ": is a FIFO (named pipe), not a scene file (allowed: a regular file)");
+  EXPECT_EQ(load_error("/dev/null"), "/dev/null: is a character device, not a scene file (allowed: a regular file)");
+  // A symbolic link to a scene is its scene.
+  const fs::path real = dir.path / "real.toml";
+  std::ofstream(real) << example;
+  fs::create_symlink(real, dir.path / "link.toml");
+  EXPECT_NO_THROW(firn::load_scene((dir.path / "link.toml").string()));
+}
+
+TEST(SceneFile, TooLarge) {
+  TempDir dir;
+  const fs::path big = dir.path / "big.toml";
+  {
+    std::ofstream out(big);
+    out << example;
+    const std::string comment = "# " + std::string(1000, 'x') + "\n";
+    for (std::size_t n = example.size(); n <= firn::max_scene_bytes; n += comment.size()) out << comment;
+  }
+  EXPECT_HAS(load_error(big.string()), big.string() + ": the scene file is " + std::to_string(fs::file_size(big)) +
+                                            " bytes, too large (allowed: at most 4194304 bytes, 4 MiB)");
+}
+
+}  // namespace

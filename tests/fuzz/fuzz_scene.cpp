@@ -17,7 +17,10 @@
 // scene the target also checks what the rest of Firn relies on:
 //   - every body holds at least one particle (count_body_particles > 0), when counting is cheap;
 //   - Scene::text (what the output stores as scene.toml) parses again, without the overrides, to
-//     the same grid, integrator and [implicit] settings, materials, bodies and colliders.
+//     the same grid, integrator and [implicit] settings, materials, bodies and colliders, the
+//     same keys to the bit in the same material order (Scene::physics_keys) and the same output.
+// The fuzz build compiles toml++ itself header-only with its assertions (CMakeLists.txt), so an
+// input that breaks an assumption of its parser is a finding too.
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -107,6 +110,14 @@ void check_accepted(const firn::Scene& s, const std::string& file) {
   for (std::size_t i = 0; i < s.bodies.size(); ++i)
     if (counts[i] != 0 && firn::count_body_particles(again, static_cast<int>(i)) != counts[i])
       finding("Scene::text gives body " + std::to_string(i) + " a different particle count");
+  // Exactly the same run: every key a checkpoint compares (all but [output], time.end and
+  // time.max_wall_seconds, numbers to the bit; the materials in index order), and the output.
+  if (again.physics_keys != s.physics_keys)
+    finding("Scene::text parses to other keys or another material order:\n" + s.physics_keys + "--- again:\n" +
+            again.physics_keys);
+  if (again.time.end != s.time.end || again.time.max_wall_seconds != s.time.max_wall_seconds ||
+      again.output.directory != s.output.directory || again.output.interval != s.output.interval)
+    finding("Scene::text parses to another time.end, max_wall_seconds or [output]");
 }
 
 }  // namespace
