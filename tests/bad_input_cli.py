@@ -5,17 +5,18 @@ Usage: bad_input_cli.py FIRN_EXECUTABLE BAD_INPUTS_DIR
 
 For every case below, runs `firn SCENE [--set KEY=VALUE ...] [PETSc options] --output <fresh tmp
 dir>/out` with the fresh tmp dir as the working directory, and checks that
-  - the exit status is 1 (bad input, README's "Exit status"),
+  - the exit status is 1 (bad input, README's "Exit status"), and stderr holds one message,
   - stderr contains every expected substring (the key path, and the line:column where the
     mistake is in a file), so the message names the problem,
   - nothing was written: <tmp>/out does not exist and the tmp dir is still empty.
 Prints one PASS/FAIL line per case and exits non-zero if any case failed.
 
 The files are tests/bad_inputs/good.toml (a valid scene) with one mistake each; the same
-messages are unit-tested in tests/scene_test.cpp and tests/scene_input_test.cpp. Inputs too large
-to keep in the repository (a 50,000-part dotted key, which crashed toml++ 3.3.0 with a stack
-overflow; a 4 MiB scene; a 70 KB line) are written by input_limit_cases, with the scene paths
-that are not files (a directory, a FIFO); tests/hardening_scene_cli.py runs those on 2 ranks.
+messages are unit-tested in tests/scene_test.cpp. Inputs too large to keep in the repository (a
+50,000-part dotted key, which crashed toml++ 3.3.0 with a stack overflow; a 4 MiB scene; a 70 KB
+line) are written by input_limit_cases, with the scene paths that are not files (a directory, a
+FIFO); tests/hardening_scene_cli.py runs those, and the other input-limit cases
+(LIMIT_FILE_CASES, LIMIT_SET_CASES), on 2 ranks.
 """
 import os
 import subprocess

@@ -8,7 +8,7 @@
 #                   a directory or a FIFO as the scene, ...): exit 1, one message, nothing
 #                   written (10-25 s)
 #   stale_tmp       a killed run's .tmp files are removed by the next run (1-3 s)
-# The limits and the serializer are unit-tested in scene_test (scene_test.cpp, scene_input_test.cpp);
+# The limits and the serializer are unit-tested in scene_test (tests/scene_test.cpp);
 # the limits on 1 rank in bad_input_cli.
 foreach(check_np repeat:2 output_literal:2 bad_input:2 stale_tmp:2)
   string(REPLACE ":" ";" parts ${check_np})

@@ -1236,7 +1236,7 @@ TEST(SceneLimits, SizeLineLengthAndUtf8) {
             "scene.toml:2:7: invalid UTF-8: byte 0xFF at byte offset 12 (allowed: UTF-8 text)");
   // Control characters (but tab and line ends): a NUL in a date-time failed an assertion in
   // toml++'s parse_time (found by the fuzzer).
-  EXPECT_EQ(error_of(std::string("d = 1979-05-27T\0\0\0\0\007:32:00Z\n", 32)),
+  EXPECT_EQ(error_of("d = 1979-05-27T" + std::string(4, '\0') + "07:32:00Z\n"),
             "scene.toml:1:16: TOML syntax error: control character U+0000 (allowed: tab and line ends; in a string, "
             "an escape such as \\u0000)");
   expect_errors({
