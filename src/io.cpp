@@ -652,7 +652,8 @@ bool output_file(const std::string& name, int* frame) {
     if ((*frame = parse_frame_name(name, prefix, ".h5")) >= 0) return true;
     if (parse_frame_name(name, prefix, ".h5.tmp") >= 0) return true;
   }
-  return name == "particles.xmf" || name == "grid.xmf" || name == "particles.xmf.tmp" || name == "grid.xmf.tmp";
+  return name == "particles.xmf" || name == "grid.xmf" || name == "particles.xmf.tmp" || name == "grid.xmf.tmp" ||
+         name == "scene.toml.tmp";
 }
 
 /// A checkpoint file (checkpoint.hpp) or a left-over temporary of one: the step in its name

@@ -10,14 +10,17 @@ CHECK is one of:
                  full disk does) in a particle frame, a grid frame and a checkpoint: every rank
                  stops within seconds (no hang), exit 3, one message naming the file, the
                  dataset and the reason, every earlier frame listed in particles.xmf readable
+  full_disk      a real full file system (a 1 MiB tmpfs mounted as root): exit 3, no hang
+  limits         what cannot run is refused before allocating (memory, PETSc's indices, frames,
+                 disk), exit 1, nothing written; --ignore-limits lifts the soft limits
+  out_of_memory  std::bad_alloc becomes one message and exit 3
   setup_signal   SIGTERM during the set-up (a large lattice being seeded) stops the run within
                  a second of it, exit 4, nothing written
-  repeat         the scene.toml a run writes, run again, gives the same particles bit for bit
-                 (materials written out of alphabetical order; --set overrides applied)
-  output_path    --output takes the path literally: backslashes, quotes, spaces, a tab,
-                 non-ASCII; an empty --output is an error
   schedule       output.interval = 1e-300 and time.end = 1e300 do not hang the frame schedule
                  (the run answers SIGTERM: exit 4)
+
+The scene-file checks (repeat, literal --output, parser limits, stale temporaries) are in
+tests/hardening_scene_cli.py.
 
 Exit status 0 when every check of CHECK passes, 1 otherwise; each failure is printed.
 """
