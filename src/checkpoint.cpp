@@ -18,6 +18,7 @@
 #include "firn/collective.hpp"
 #include "firn/scene.hpp"
 #include "hdf5_support.hpp"
+#include "packing.hpp"
 
 #ifndef FIRN_VERSION
 #define FIRN_VERSION "unknown"
@@ -233,36 +234,7 @@ CheckpointHeader read_header_on_root(const std::string& path) {
 
 // --- broadcasting the header ------------------------------------------------------------------
 
-/// A byte string that values are appended to and read back from in the same order.
-class Blob {
- public:
-  std::string bytes;
-  template <class T>
-  void put(const T& value) {
-    static_assert(std::is_trivially_copyable_v<T>);
-    bytes.append(reinterpret_cast<const char*>(&value), sizeof value);
-  }
-  void put(const std::string& s) {
-    put(std::uint64_t(s.size()));
-    bytes += s;
-  }
-  template <class T>
-  void get(T& value) {
-    std::memcpy(&value, bytes.data() + at_, sizeof value);
-    at_ += sizeof value;
-  }
-  void get(std::string& s) {
-    std::uint64_t n = 0;
-    get(n);
-    s = bytes.substr(at_, n);
-    at_ += n;
-  }
-
- private:
-  std::size_t at_ = 0;
-};
-
-/// f(blob-op) over the header's items: one list for packing and unpacking.
+/// f(item) over the header's items: one list for packing and unpacking.
 template <class H, class F>
 void each_header_item(H& h, F&& f) {
   f(h.path);
@@ -278,7 +250,7 @@ void each_header_item(H& h, F&& f) {
 }
 
 std::string pack_header(const CheckpointHeader& h) {
-  Blob b;
+  Packer b;
   each_header_item(h, [&](const auto& item) { b.put(item); });
   b.put(std::uint64_t(h.counts.size()));
   for (auto c : h.counts) b.put(c);
@@ -287,26 +259,26 @@ std::string pack_header(const CheckpointHeader& h) {
     for (auto v : r) b.put(v);
   }
   b.put(write_run_state(h.state));
-  return b.bytes;
+  return b.bytes();
 }
 
-CheckpointHeader unpack_header(std::string bytes) {
-  Blob b;
-  b.bytes = std::move(bytes);
+CheckpointHeader unpack_header(const std::string& bytes) {
+  Unpacker b(bytes);
   CheckpointHeader h;
-  each_header_item(h, [&](auto& item) { b.get(item); });
-  std::uint64_t n = 0;
-  b.get(n);
-  h.counts.resize(n);
-  for (auto& c : h.counts) b.get(c);
+  each_header_item(h, [&](auto& item) {
+    using T = std::decay_t<decltype(item)>;
+    if constexpr (std::is_same_v<T, std::string>)
+      item = b.get_string();
+    else
+      item = b.get<T>();
+  });
+  h.counts.resize(b.get<std::uint64_t>());
+  for (auto& c : h.counts) c = b.get<unsigned long long>();
   for (auto& r : h.ranges) {
-    b.get(n);
-    r.resize(n);
-    for (auto& v : r) b.get(v);
+    r.resize(b.get<std::uint64_t>());
+    for (auto& v : r) v = b.get<long long>();
   }
-  std::string state;
-  b.get(state);
-  h.state = read_run_state(state, h.path);
+  h.state = read_run_state(b.get_string(), h.path);
   return h;
 }
 

@@ -34,6 +34,7 @@
 #include "firn/check.hpp"
 #include "firn/collective.hpp"
 #include "hdf5_support.hpp"
+#include "packing.hpp"
 #include "xdmf.hpp"
 
 namespace firn {
@@ -538,50 +539,6 @@ std::string kept_diagnostics(const fs::path& csv, int dim, const std::vector<std
   return kept;
 }
 
-/// Byte packing of the frame lists, for their broadcast from rank 0 (all ranks run the same
-/// binary, so the in-memory representation is the same everywhere).
-class Packer {
- public:
-  template <class T>
-  void put(const T& value) {
-    static_assert(std::is_trivially_copyable_v<T>);
-    bytes_.append(reinterpret_cast<const char*>(&value), sizeof value);
-  }
-  void put(const std::string& text) {
-    put(std::uint64_t(text.size()));
-    bytes_ += text;
-  }
-  const std::string& bytes() const { return bytes_; }
-
- private:
-  std::string bytes_;
-};
-
-class Unpacker {
- public:
-  explicit Unpacker(const std::string& bytes) : bytes_(bytes) {}
-  template <class T>
-  T get() {
-    static_assert(std::is_trivially_copyable_v<T>);
-    T value;
-    std::memcpy(&value, take(sizeof value), sizeof value);
-    return value;
-  }
-  std::string get_string() {
-    const std::size_t n = get<std::uint64_t>();
-    return std::string(take(n), n);
-  }
-
- private:
-  const char* take(std::size_t n) {
-    if (bytes_.size() - pos_ < n) throw std::logic_error("firn::Output: truncated frame list");
-    const char* p = bytes_.data() + pos_;
-    pos_ += n;
-    return p;
-  }
-  const std::string& bytes_;
-  std::size_t pos_ = 0;
-};
 
 }  // namespace
 

@@ -24,7 +24,6 @@ tests/hardening_scene_cli.py.
 
 Exit status 0 when every check of CHECK passes, 1 otherwise; each failure is printed.
 """
-import argparse
 import contextlib
 import os
 import shutil
@@ -33,8 +32,6 @@ import subprocess
 import sys
 import time
 
-import h5py
-import numpy as np
 
 HERE = os.path.dirname(os.path.realpath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "postprocess"))
@@ -306,22 +303,6 @@ def check_schedule(args, work, failures):
             failures.append(f"{name}: no clean stop after stepping: {len(steps)} progress lines, {stderr[-300:]}")
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("check", choices=[n[len("check_"):] for n in globals() if n.startswith("check_")])
-    parser.add_argument("firn")
-    parser.add_argument("workdir")
-    parser.add_argument("--ranks", type=int, default=2)
-    args = parser.parse_args()
-    shutil.rmtree(args.workdir, ignore_errors=True)
-    os.makedirs(args.workdir)
-    failures = []
-    globals()["check_" + args.check](args, args.workdir, failures)
-    for f in failures:
-        print("FAIL:", f)
-    print("PASS" if not failures else f"{len(failures)} failure(s)")
-    return 1 if failures else 0
-
-
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(firn_run.check_main({n[len("check_"):]: f for n, f in list(globals().items()) if n.startswith("check_")},
+                                 __doc__))

@@ -28,7 +28,6 @@ makes that rank raise SIGTERM in that step.
 
 Exit status 0 when every check of CHECK passes, 1 otherwise; each failure is printed.
 """
-import argparse
 import csv
 import os
 import re
@@ -400,22 +399,6 @@ def check_signals(args, work, failures):
         failures.append("two signals: the ranks were not found running")
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("check", choices=["bit_identical", "kill", "bad_input", "signals"])
-    parser.add_argument("firn")
-    parser.add_argument("workdir")
-    parser.add_argument("--ranks", type=int, default=2)
-    args = parser.parse_args()
-    shutil.rmtree(args.workdir, ignore_errors=True)
-    os.makedirs(args.workdir)
-    failures = []
-    globals()["check_" + args.check](args, args.workdir, failures)
-    for f in failures:
-        print("FAIL:", f)
-    print("PASS" if not failures else f"{len(failures)} failure(s)")
-    return 1 if failures else 0
-
-
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(firn_run.check_main({n[len("check_"):]: f for n, f in list(globals().items()) if n.startswith("check_")},
+                                 __doc__))
