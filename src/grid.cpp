@@ -1,10 +1,48 @@
 #include "firn/grid.hpp"
 
+#include <petscsf.h>
+
 #include <algorithm>
+#include <cstdint>
 
 #include "firn/check_petsc.hpp"
 
 namespace firn {
+
+namespace {
+/// What this rank sends in each halo exchange, read from the PetscSF behind the DMDA's
+/// global-to-local scatter: both exchanges run on it, DMGlobalToLocal as its broadcast (roots,
+/// the owned values, to the leaves that ghost them) and DMLocalToGlobal with ADD_VALUES as its
+/// reduction (leaves to their roots). So these are PETSc's own message sizes, not a model of
+/// them. PetscSFGetRootRanks lists the ranks this rank's leaves reference (the reduction's
+/// destinations), PetscSFGetLeafRanks the ranks whose leaves reference this rank's roots (the
+/// broadcast's); this rank itself may be in either list (a local copy, not counted).
+void halo_traffic(DM da, ::Vec local, int rank, Traffic& p2g, Traffic& g2p) {
+  VecScatter gtol = nullptr;
+  FIRN_PETSC(DMDAGetScatter(da, &gtol, nullptr));
+  FIRN_PETSC(PetscSFSetUp(gtol));  // the rank lists exist once it is set up (at most once, as its first use would)
+  PetscInt roots = 0, leaves = 0, local_size = 0;
+  FIRN_PETSC(PetscSFGetGraph(gtol, &roots, &leaves, nullptr, nullptr));
+  FIRN_PETSC(VecGetLocalSize(local, &local_size));
+  // The scatter moves whole nodes (blocks of dof values) when it can: every entry of the local
+  // vector is a leaf, so the graph's unit is local_size / leaves values.
+  const std::uint64_t unit = leaves > 0 ? std::uint64_t(local_size / leaves) * sizeof(PetscScalar) : 0;
+  auto count = [&](PetscInt n, const PetscMPIInt* ranks, const PetscInt* offset, Traffic& t) {
+    for (PetscInt k = 0; k < n; ++k)
+      if (ranks[k] != rank && offset[k + 1] > offset[k]) {
+        t.bytes += std::uint64_t(offset[k + 1] - offset[k]) * unit;
+        ++t.messages;
+      }
+  };
+  PetscInt n = 0;
+  const PetscMPIInt* ranks = nullptr;
+  const PetscInt* offset = nullptr;
+  FIRN_PETSC(PetscSFGetRootRanks(gtol, &n, &ranks, &offset, nullptr, nullptr));
+  count(n, ranks, offset, p2g);
+  FIRN_PETSC(PetscSFGetLeafRanks(gtol, &n, &ranks, &offset, nullptr));
+  count(n, ranks, offset, g2p);
+}
+}  // namespace
 
 template <int dim>
 Grid<dim>::Grid(MPI_Comm comm, const DomainSpec& domain, Spline spline, int dof, const Ranges& ranges)
@@ -36,6 +74,7 @@ Grid<dim>::Grid(MPI_Comm comm, const DomainSpec& domain, Spline spline, int dof,
   FIRN_PETSC(DMSetUp(da_));
   FIRN_PETSC(DMCreateLocalVector(da_, &local_));
   FIRN_PETSC(DMCreateGlobalVector(da_, &global_));
+  halo_traffic(da_, local_, rank_, p2g_traffic_, g2p_traffic_);
 
   PetscInt s[3], m[3], gs[3], gm[3], P[3];
   FIRN_PETSC(DMDAGetCorners(da_, &s[0], &s[1], &s[2], &m[0], &m[1], &m[2]));
@@ -124,6 +163,7 @@ double* Grid<dim>::scatter_add() {
   FIRN_PETSC(VecZeroEntries(global_));
   FIRN_PETSC(DMLocalToGlobalBegin(da_, local_, ADD_VALUES, global_));
   FIRN_PETSC(DMLocalToGlobalEnd(da_, local_, ADD_VALUES, global_));
+  if (counters_) counters_->halo_p2g += p2g_traffic_;
   FIRN_PETSC(VecGetArray(global_, &global_array_));
   return global_array_;
 }
@@ -140,6 +180,7 @@ const double* Grid<dim>::gather() {
   global_array_ = nullptr;
   FIRN_PETSC(DMGlobalToLocalBegin(da_, global_, INSERT_VALUES, local_));
   FIRN_PETSC(DMGlobalToLocalEnd(da_, global_, INSERT_VALUES, local_));
+  if (counters_) counters_->halo_g2p += g2p_traffic_;
   FIRN_PETSC(VecGetArray(local_, &local_array_));
   return local_array_;
 }

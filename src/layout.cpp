@@ -15,13 +15,13 @@ bool particle_counts_drifted(MPI_Comm comm, std::size_t local_count, double tole
 }
 
 template <int dim>
-void move_to_owners(Particles<dim>& particles, const Grid<dim>& grid) {
+void move_to_owners(Particles<dim>& particles, const Grid<dim>& grid, MigrationTraffic* traffic) {
   int size = 1;
   FIRN_MPI(MPI_Comm_size(grid.comm(), &size));
   std::vector<int> everyone;
   for (int r = 0; r < size; ++r)
     if (r != grid.rank()) everyone.push_back(r);
-  Migrator<dim> to_anyone(grid.comm(), everyone);
+  Migrator<dim> to_anyone(grid.comm(), everyone, traffic);
   std::vector<typename Migrator<dim>::Leaver> leavers;
   for (std::size_t p = 0; p < particles.size(); ++p) {
     const int rank = grid.owner_rank(grid.owner_node(&particles.x[dim * p]));
@@ -56,8 +56,8 @@ void sort_particles(Particles<dim>& particles, const Grid<dim>& grid, std::size_
   if (!identity) particles.permute(perm);  // often nothing moved far enough to reorder
 }
 
-template void move_to_owners<2>(Particles<2>&, const Grid<2>&);
-template void move_to_owners<3>(Particles<3>&, const Grid<3>&);
+template void move_to_owners<2>(Particles<2>&, const Grid<2>&, MigrationTraffic*);
+template void move_to_owners<3>(Particles<3>&, const Grid<3>&, MigrationTraffic*);
 template void sort_particles<2>(Particles<2>&, const Grid<2>&, std::size_t);
 template void sort_particles<3>(Particles<3>&, const Grid<3>&, std::size_t);
 

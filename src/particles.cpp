@@ -156,7 +156,8 @@ template struct Particles<3>;
 namespace firn {
 
 template <int dim>
-Migrator<dim>::Migrator(MPI_Comm comm, const std::vector<int>& neighbours) : neighbours_(neighbours) {
+Migrator<dim>::Migrator(MPI_Comm comm, const std::vector<int>& neighbours, MigrationTraffic* traffic)
+    : neighbours_(neighbours), traffic_(traffic) {
   int size = 1;
   FIRN_MPI(MPI_Comm_rank(comm, &rank_));
   FIRN_MPI(MPI_Comm_size(comm, &size));
@@ -180,6 +181,14 @@ std::size_t Migrator<dim>::migrate(Particles<dim>& P, const std::vector<Leaver>&
   for (const Leaver& l : leavers) ++send_count[slot_[l.rank]];
   for (int k = 0; k < n; ++k) send_displ[k + 1] = send_displ[k] + send_count[k];
   const std::size_t sent = leavers.size();
+  if (traffic_) {
+    // What MPI sends below: one count to every neighbour, then the packed particles to those
+    // that get any (an empty message carries no data, and MPI need not send it).
+    traffic_->counts += {std::uint64_t(n) * sizeof(int), std::uint64_t(n)};
+    for (int k = 0; k < n; ++k)
+      if (send_count[k] > 0) traffic_->particles += {std::uint64_t(send_count[k]) * W * sizeof(double), 1};
+    traffic_->moved += sent;
+  }
 
   send_.resize(W * sent);
   std::vector<int> fill(send_displ.begin(), send_displ.end() - 1);

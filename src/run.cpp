@@ -7,6 +7,8 @@
 #include <optional>
 #include <set>
 #include <sstream>
+#include <string>
+#include <vector>
 
 #include "firn/check.hpp"
 #include "firn/checkpoint.hpp"
@@ -20,6 +22,54 @@ namespace firn {
 namespace {
 
 const char* phase = "starting";  // what run_phase() reports
+
+/// Collective: the summary line's communication fields (README, "Console output"), from every
+/// rank's counters: for each exchange the sum over the ranks and the largest rank's value
+/// (NAME_max), then the halo bytes (both exchanges) and migration bytes per step, summed and the
+/// largest rank's. Two reductions, once per run.
+std::string comm_summary(MPI_Comm comm, const CommCounters& c, long steps) {
+  struct Field {
+    std::string name;
+    std::uint64_t value;
+    bool with_max;
+  };
+  std::vector<Field> fields;
+  auto traffic = [&](const std::string& name, const Traffic& t) {
+    fields.push_back({name + "_bytes", t.bytes, true});
+    fields.push_back({name + "_messages", t.messages, true});
+  };
+  auto migration = [&](const std::string& name, const MigrationTraffic& m) {
+    traffic(name, m.particles);
+    fields.push_back({name + "_particles", m.moved, true});
+    fields.push_back({name + "_count_bytes", m.counts.bytes, false});
+    fields.push_back({name + "_count_messages", m.counts.messages, false});
+  };
+  traffic("halo_p2g", c.halo_p2g);
+  traffic("halo_g2p", c.halo_g2p);
+  migration("migrate", c.migrate);
+  migration("rebalance", c.rebalance);
+  const std::size_t totals = fields.size();
+  fields.push_back({"halo_bytes_per_step", c.halo_p2g.bytes + c.halo_g2p.bytes, true});
+  fields.push_back({"migrate_bytes_per_step", c.migrate.particles.bytes, true});
+
+  std::vector<unsigned long long> mine, sum(fields.size()), max(fields.size());
+  for (const Field& f : fields) mine.push_back(f.value);
+  FIRN_MPI(MPI_Allreduce(mine.data(), sum.data(), int(mine.size()), MPI_UNSIGNED_LONG_LONG, MPI_SUM, comm));
+  FIRN_MPI(MPI_Allreduce(mine.data(), max.data(), int(mine.size()), MPI_UNSIGNED_LONG_LONG, MPI_MAX, comm));
+  std::ostringstream out;
+  for (std::size_t k = 0; k < totals; ++k) {
+    out << ' ' << fields[k].name << '=' << sum[k];
+    if (fields[k].with_max) out << ' ' << fields[k].name << "_max=" << max[k];
+  }
+  char text[96];
+  for (std::size_t k = totals; k < fields.size(); ++k) {
+    const double per = steps > 0 ? 1.0 / double(steps) : 0.0;
+    std::snprintf(text, sizeof text, " %s=%.6e %s_max=%.6e", fields[k].name.c_str(), double(sum[k]) * per,
+                  fields[k].name.c_str(), double(max[k]) * per);
+    out << text;
+  }
+  return out.str();
+}
 
 /// --check: what the scene makes (particles, grid, memory, first dt), printed by rank 0.
 template <int dim>
@@ -200,9 +250,12 @@ int run_dim(MPI_Comm comm, const Scene& scene, const RunOptions& options) {
   char outflow[96] = "";
   if (scene.domain.has_open_face())
     std::snprintf(outflow, sizeof outflow, " particles_out=%llu mass_out=%.17g", t.particles_out, t.mass_out);
+  // Then what the ranks sent (appended too; always there, zero on one rank).
+  const std::string comm_fields = comm_summary(comm, sim.comm_counters(), sim.steps());
   if (rank == 0)
-    std::printf("summary: steps=%ld particles=%llu stepping_seconds=%.6f particle_steps_per_second=%.6e%s\n",
-                sim.steps(), t.particles, seconds, seconds > 0 ? particle_steps / seconds : 0.0, outflow);
+    std::printf("summary: steps=%ld particles=%llu stepping_seconds=%.6f particle_steps_per_second=%.6e%s%s\n",
+                sim.steps(), t.particles, seconds, seconds > 0 ? particle_steps / seconds : 0.0, outflow,
+                comm_fields.c_str());
   return 0;
 }
 

@@ -40,6 +40,7 @@ Simulation<dim>::Simulation(MPI_Comm comm, const Scene& scene, Seeding seeding) 
   if (!integrator_->wave_speed_limited()) max_wave_speed_ = 0;  // implicit: dt from the motion alone
   const int dof = grid_dof(dim, transfer_.scheme);
   grid_ = std::make_unique<Grid<dim>>(comm, scene.domain, scene.physics.kernel, dof);
+  grid_->count_into(&comm_counters_);
   if (seeding == Seeding::lattice && scene.domain.balance == Balance::particles && size_ > 1) {
     const auto ranges = particle_balanced_ranges<dim>(*grid_, [&](auto&& visit) {
       for_each_owned_lattice_point<dim>(scene_, *grid_,
@@ -48,7 +49,7 @@ Simulation<dim>::Simulation(MPI_Comm comm, const Scene& scene, Seeding seeding) 
     if (!ranges[0].empty() && ranges != grid_->ranges()) build_grid(ranges);
   }
   boundaries_ = std::make_unique<Boundaries<dim>>(scene.domain, *grid_, scene.colliders);
-  migrator_ = std::make_unique<Migrator<dim>>(comm, grid_->neighbours());
+  migrator_ = std::make_unique<Migrator<dim>>(comm, grid_->neighbours(), &comm_counters_.migrate);
   if (seeding == Seeding::lattice) seed_particles<dim>(scene_, *grid_, materials_, particles_);
   sort_particles<dim>(particles_, *grid_, materials_.size());
 
@@ -67,8 +68,9 @@ void Simulation<dim>::build_grid(const typename Grid<dim>::Ranges& ranges) {
   const int dof = grid_->dof();
   grid_.reset();  // first: never two grids' vectors at once (peak memory)
   grid_ = std::make_unique<Grid<dim>>(comm_, scene_.domain, scene_.physics.kernel, dof, ranges);
+  grid_->count_into(&comm_counters_);
   boundaries_ = std::make_unique<Boundaries<dim>>(scene_.domain, *grid_, scene_.colliders);
-  migrator_ = std::make_unique<Migrator<dim>>(comm_, grid_->neighbours());
+  migrator_ = std::make_unique<Migrator<dim>>(comm_, grid_->neighbours(), &comm_counters_.migrate);
 }
 
 template <int dim>
@@ -83,7 +85,7 @@ void Simulation<dim>::rebalance_if_needed() {
   });
   if (ranges[0].empty() || ranges == grid_->ranges()) return;
   build_grid(ranges);
-  move_to_owners<dim>(particles_, *grid_);
+  move_to_owners<dim>(particles_, *grid_, &comm_counters_.rebalance);
   sort_particles<dim>(particles_, *grid_, materials_.size());
 }
 

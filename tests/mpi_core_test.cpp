@@ -358,36 +358,14 @@ directory = "unused"
 // block's length) the largest count stays within 1.1 + 2 planes' share of the mean. Without
 // rebalancing, the block has left the first split. The particles themselves must not depend on
 // any of this: the same as on one rank to 1e-10.
-const char* thrown_block = R"(
-[domain]
-dim = 2
-lower = [0.0, 0.0]
-upper = [2.0, 0.4]
-cell_size = 0.02
-rebalance_interval = 5
-[time]
-end = 1.0
-[physics]
-gravity = [0.0, 0.0]
-[materials.jelly]
-model = "neo_hookean"
-youngs_modulus = 2e4
-[[bodies]]
-material = "jelly"
-shape = "box"
-lower = [0.05, 0.1]
-upper = [0.85, 0.3]
-velocity = [2.0, 0.0]
-[output]
-directory = "unused"
-)";
+// The scene: test::thrown_block (test_support.hpp).
 
 TEST(Balance, RebalancingFollowsTheParticles) {
   int size = 1;
   MPI_Comm_size(PETSC_COMM_WORLD, &size);
   const double planes_per_rank = 40.0 / size;
   for (const char* interval : {"5", "0"}) {
-    const Scene scene = test::scene_from(thrown_block, {std::string("domain.rebalance_interval=") + interval});
+    const Scene scene = test::scene_from(test::thrown_block, {std::string("domain.rebalance_interval=") + interval});
     Simulation<2> sim(PETSC_COMM_WORLD, scene);
     for (int s = 0; s < 200; ++s) sim.step(1e-3);
     const Totals t = sim.totals();
@@ -399,14 +377,14 @@ TEST(Balance, RebalancingFollowsTheParticles) {
   }
 }
 
-TEST(Decomposition, SameAsOneRankWithRebalancing2D) { expect_same_as_one_rank<2>(thrown_block, 200, 1e-3); }
+TEST(Decomposition, SameAsOneRankWithRebalancing2D) { expect_same_as_one_rank<2>(test::thrown_block, 200, 1e-3); }
 
 // The run state (run_state.hpp) is all the next step's size depends on: a simulation built
 // without particles (as a restart builds it) and given another run's state chooses the same dt
 // and reports the same time, step and frame schedule; its own state after seeding is fresh.
 TEST(RunState, LivesInOneStructThatARestartRestores) {
   // dt_max out of the way: the CFL step depends on the fastest particle, the controller's state.
-  const Scene scene = test::scene_from(thrown_block, {"time.dt_max=1.0", "output.interval=0.05"});
+  const Scene scene = test::scene_from(test::thrown_block, {"time.dt_max=1.0", "output.interval=0.05"});
   Simulation<2> run(PETSC_COMM_WORLD, scene);
   EXPECT_EQ(run.state().step, 0);
   EXPECT_EQ(run.state().next_output, 0.05);

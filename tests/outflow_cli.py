@@ -40,7 +40,9 @@ import restart_cli  # noqa: E402  (firn(), compare_outputs())
 
 SCENE = os.path.join(HERE, "scenes", "outflow_2d.toml")
 SETS = ["output.diagnostics_interval=1", "output.interval=0.01"]
-SUMMARY_OUT = re.compile(r"^summary: .* particles_out=(\d+) mass_out=([0-9.eE+-]+)$", re.M)
+# The outflow fields come before the communication fields appended after them (README, "Console
+# output"): not anchored at the line's end.
+SUMMARY_OUT = re.compile(r"^summary: .* particles_out=(\d+) mass_out=([0-9.eE+-]+)(?: |$)", re.M)
 
 
 def run(args, out, sets=(), ranks=None, extra=(), env=None):

@@ -30,8 +30,39 @@ sys.path.insert(0, os.path.join(HERE, "..", "postprocess"))
 import firn_frames  # noqa: E402
 import firn_run  # noqa: E402
 
+# The summary line's first four fields, in this order; later fields are appended (README, "Console
+# output"), so a reader of these four must not anchor at the line's end.
 SUMMARY = re.compile(r"^summary: steps=(\d+) particles=(\d+) stepping_seconds=([0-9.eE+-]+) "
-                     r"particle_steps_per_second=([0-9.eE+-]+)$", re.M)
+                     r"particle_steps_per_second=([0-9.eE+-]+)(?: .*)?$", re.M)
+# The communication fields that follow them (comm_counters.hpp), in their order.
+COMM_FIELDS = [f"{x}{m}" for name in ("halo_p2g", "halo_g2p") for x in (name + "_bytes", name + "_messages")
+               for m in ("", "_max")]
+COMM_FIELDS += [f for name in ("migrate", "rebalance")
+                for f in (name + "_bytes", name + "_bytes_max", name + "_messages", name + "_messages_max",
+                          name + "_particles", name + "_particles_max", name + "_count_bytes",
+                          name + "_count_messages")]
+COMM_FIELDS += ["halo_bytes_per_step", "halo_bytes_per_step_max", "migrate_bytes_per_step",
+                "migrate_bytes_per_step_max"]
+
+
+def check_comm_fields(p, ranks):
+    """The communication fields follow the first four in their order; all zero on one rank, and
+    on several the halo exchanges and the migration sent something (the scene's bodies collide
+    across the split)."""
+    line = next(l for l in p.stdout.splitlines() if l.startswith("summary:"))
+    fields = [kv.split("=", 1) for kv in line.split()[1:]]
+    keys = [k for k, _ in fields]
+    if keys[:4] != ["steps", "particles", "stepping_seconds", "particle_steps_per_second"] or \
+            keys[-len(COMM_FIELDS):] != COMM_FIELDS:
+        fail("summary line fields out of order: " + line, p)
+    value = {k: float(v) for k, v in fields}
+    if ranks == 1 and any(value[k] != 0 for k in COMM_FIELDS):
+        fail("communication counted on one rank: " + line, p)
+    halo = value["halo_p2g_bytes"] + value["halo_g2p_bytes"]
+    if ranks > 1 and not (value["halo_p2g_bytes"] > 0 and value["halo_g2p_bytes"] == value["halo_p2g_bytes"]
+                          and value["migrate_particles"] > 0
+                          and abs(value["halo_bytes_per_step"] * value["steps"] - halo) <= 1e-6 * halo):
+        fail("communication counters inconsistent: " + line, p)
 
 
 def run(args, ranks, extra, cwd):
@@ -77,6 +108,7 @@ def check_output(args, work):
     m = SUMMARY.search(p.stdout)
     if not m or int(m.group(2)) != n or int(m.group(1)) < 1:
         fail(f"no valid summary line for {n} particles", p)
+    check_comm_fields(p, args.ranks)
     frames = firn_frames.list_frames(out)
     c = subprocess.run([sys.executable, os.path.join(HERE, "check_output.py"), out, "--expect-particles", str(n),
                         "--expect-frames", str(len(frames))], capture_output=True, text=True)

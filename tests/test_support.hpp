@@ -27,6 +27,32 @@ inline double allsum(double x) {
   return s;
 }
 
+/// A 2-D jelly block thrown along a long tank (2 m by 0.4 m, the block 0.8 m long at 2 m/s, no
+/// gravity), rebalanced every 5 steps: it leaves its initial share of the split.
+inline const char* thrown_block = R"(
+[domain]
+dim = 2
+lower = [0.0, 0.0]
+upper = [2.0, 0.4]
+cell_size = 0.02
+rebalance_interval = 5
+[time]
+end = 1.0
+[physics]
+gravity = [0.0, 0.0]
+[materials.jelly]
+model = "neo_hookean"
+youngs_modulus = 2e4
+[[bodies]]
+material = "jelly"
+shape = "box"
+lower = [0.05, 0.1]
+upper = [0.85, 0.3]
+velocity = [2.0, 0.0]
+[output]
+directory = "unused"
+)";
+
 inline Scene scene_from(const std::string& toml, const std::vector<std::string>& overrides = {}) {
   return parse_scene(toml, "test.toml", overrides);
 }

@@ -12,6 +12,7 @@
 #include <array>
 #include <vector>
 
+#include "firn/comm_counters.hpp"
 #include "firn/math.hpp"
 #include "firn/scene.hpp"
 
@@ -92,6 +93,15 @@ class Grid {
   /// Release the local array after G2P.
   void end_g2p();
 
+  /// What this rank sends in one scatter_add() and in one gather(), read from the PetscSF of
+  /// the DMDA's global-to-local scatter when the grid is built (halo_traffic() in grid.cpp).
+  const Traffic& p2g_traffic() const { return p2g_traffic_; }
+  const Traffic& g2p_traffic() const { return g2p_traffic_; }
+  /// From now on every scatter_add() adds p2g_traffic() to counters->halo_p2g and every gather()
+  /// adds g2p_traffic() to counters->halo_g2p (null: count nothing). The counters outlive the
+  /// grid: a new split builds a new grid that counts into the same ones.
+  void count_into(CommCounters* counters) { counters_ = counters; }
+
   /// Grid coordinate of x on axis d. P2G/G2P and ownership must use this same expression, so
   /// that a particle on a cell boundary gets the same base node everywhere.
   double grid_coordinate(const double* x, int d) const { return (x[d] - origin_[d]) * inv_dx_; }
@@ -135,6 +145,8 @@ class Grid {
   Ranges ranges_;
   std::array<std::vector<int>, 3> node_to_proc_;  // per axis: node index -> process coordinate
   std::vector<int> neighbours_;
+  Traffic p2g_traffic_, g2p_traffic_;  // per exchange
+  CommCounters* counters_ = nullptr;
 };
 
 /// Split `weight.size()` nodes into `parts` consecutive slabs of nearly equal total weight, each

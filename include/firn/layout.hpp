@@ -42,9 +42,9 @@ bool particle_counts_drifted(MPI_Comm comm, std::size_t local_count, double tole
 
 /// Collective: every particle to the rank that owns its node under `grid` (after a new split;
 /// any rank may be the destination, so this builds a Migrator over all ranks: a rare event,
-/// not a step's exchange).
+/// not a step's exchange). `traffic` (may be null): what the move sent is added there.
 template <int dim>
-void move_to_owners(Particles<dim>& particles, const Grid<dim>& grid);
+void move_to_owners(Particles<dim>& particles, const Grid<dim>& grid, MigrationTraffic* traffic = nullptr);
 
 /// Sort by (material, owner node): material runs for the kernels' dispatch, and particles that
 /// share grid nodes next to each other in memory. A stable counting sort, O(particles + nodes).

@@ -8,6 +8,7 @@
 #include <utility>
 #include <vector>
 
+#include "firn/comm_counters.hpp"
 #include "firn/materials/model.hpp"
 #include "firn/math.hpp"
 
@@ -92,7 +93,8 @@ template <int dim>
 class Migrator {
  public:
   /// Collective. `neighbours`: the distinct ranks particles may move to in one step (symmetric).
-  Migrator(MPI_Comm comm, const std::vector<int>& neighbours);
+  /// `traffic` (may be null): every migrate() adds what it sent there.
+  Migrator(MPI_Comm comm, const std::vector<int>& neighbours, MigrationTraffic* traffic = nullptr);
   ~Migrator();
   Migrator(const Migrator&) = delete;
   Migrator& operator=(const Migrator&) = delete;
@@ -116,6 +118,7 @@ class Migrator {
   std::vector<int> neighbours_;
   std::vector<int> slot_;  // rank -> index in neighbours_, or -1
   std::vector<double> send_, recv_;
+  MigrationTraffic* traffic_ = nullptr;
 };
 
 }  // namespace firn

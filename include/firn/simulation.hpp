@@ -86,6 +86,9 @@ class Simulation {
   long steps() const { return state_.step; }
   double stepping_seconds() const { return state_.stepping_seconds; }
   double particle_steps() const { return state_.particle_steps; }
+  /// What this rank sent since the Simulation was built: the halo exchanges of its grids, the
+  /// steps' migrations, the moves after a new split (not those of set-up or restore()).
+  const CommCounters& comm_counters() const { return comm_counters_; }
 
  private:
   /// domain.rebalance_interval: if the particle counts per rank have drifted apart, a new split
@@ -113,6 +116,7 @@ class Simulation {
   unsigned open_faces_ = 0;  // bit 2 axis + side: the open faces (g2p)
   double max_wave_speed_ = 0;
   RunState state_;
+  CommCounters comm_counters_;
   std::vector<typename Migrator<dim>::Leaver> leavers_;  // scratch: who leaves this step, and where to
   bool stop_requested_ = false;    // agreed in the step's reduction
   bool progress_wanted_ = false;   // rank 0's clock says a progress line is due (its input)
