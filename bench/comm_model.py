@@ -15,7 +15,8 @@ split from the first step), and reads the communication fields of the summary li
   halo bytes per step      H = alpha A   A: interface nodes, the node planes where two
                                             subdomains meet: sum over axes (p_d - 1) prod_{e!=d} N_e
   migration bytes per step M = beta  X   X: particles sent per step
-  crossings per step       X = gamma A   (scene- and flow-dependent: the slab slides in +x)
+  crossings per step       X = gamma A   (scene- and flow-dependent: the slab slides in +x),
+                                         and per axis X = sum_d gamma_d A_d
 
 and prints alpha against its ideal, 2 exchanges x 2 sides x ghost width x dof x 8 bytes (edges and
 corners of the box stencil make it a little more), beta against the packed particle size. The last
@@ -27,6 +28,8 @@ import re
 import shlex
 import subprocess
 import sys
+
+import numpy as np
 
 HERE = os.path.dirname(os.path.realpath(__file__))
 ROOT = os.path.join(HERE, "..")
@@ -68,7 +71,7 @@ def main():
     ap.add_argument("--mpirun", default=MPIRUN)
     args = ap.parse_args()
 
-    sets = ["domain.cell_size=%g" % args.cell_size, "output.enabled=false",
+    sets = ["domain.cell_size=%g" % args.cell_size, "output.enabled=false", "domain.rebalance_interval=0",
             "bodies.0.velocity=[%s]" % ", ".join("%g" % v for v in args.velocity)]
     check = run([args.firn, args.scene, "--check"] + sum((["--set", s] for s in sets), []))
     nodes = [int(n) for n in re.search(r"^grid ([\d x]+) nodes", check, re.M).group(1).split(" x ")]
@@ -89,16 +92,18 @@ def main():
         if f is None or "halo_bytes_per_step" not in f:
             print("no communication fields in the summary line")
             return 1
-        area = 0
+        # Interface nodes per axis: p_d - 1 planes of the nodes across that axis.
+        areas = []
         for d in range(dim):
             plane = 1
             for e in range(dim):
                 if e != d:
                     plane *= nodes[e]
-            area += (procs[d] - 1) * plane
+            areas.append((procs[d] - 1) * plane)
+        area = sum(areas)
         steps = f["steps"]
         rows.append({
-            "grid": spec, "ranks": ranks, "area": area, "steps": steps, "seconds": f["stepping_seconds"],
+            "grid": spec, "ranks": ranks, "area": area, "areas": areas, "steps": steps, "seconds": f["stepping_seconds"],
             "halo": f["halo_bytes_per_step"], "halo_max": f["halo_bytes_per_step_max"],
             "halo_messages": (f["halo_p2g_messages"] + f["halo_g2p_messages"]) / steps,
             "moved": f["migrate_particles"] / steps, "moved_max": f["migrate_particles_max"] / steps,
@@ -124,16 +129,27 @@ def main():
     beta, beta_err = fit_through_origin([r["moved"] for r in moving], [r["migrate"] for r in moving]) \
         if moving else (float("nan"), float("nan"))
     gamma, gamma_err = fit_through_origin([r["area"] for r in split], [r["moved"] for r in split])
+    # Crossings per axis: the flow crosses the planes across its direction only, so
+    # X = sum_d gamma_d A_d (least squares over the runs; an axis without a cut stays unknown).
+    cut = [d for d in range(dim) if any(r["areas"][d] for r in split)]
+    gamma_d = [float("nan")] * dim
+    if cut:
+        solution = np.linalg.lstsq(np.array([[r["areas"][d] for d in cut] for r in split], float),
+                                   np.array([r["moved"] for r in split], float), rcond=None)[0]
+        for d, g in zip(cut, solution):
+            gamma_d[d] = g
     dof = dim + 1  # mass and momentum (MLS/APIC/PIC; FLIP has dim more)
     print("\nhalo:      H = %.4g bytes per interface node per step (largest relative residual %.3f); "
           "ideal 2 x 2 x 1 x %d x 8 = %d for the quadratic kernel" % (alpha, alpha_err, dof, 32 * dof))
     print("migration: M = %.4g bytes per particle sent (residual %.2g); crossings X = %.4g per interface node per "
           "step (largest relative residual %.3f)" % (beta, beta_err, gamma, gamma_err))
+    print("           per axis: X = %s" % " + ".join("%.4g A_%s" % (g, "xyz"[d]) for d, g in enumerate(gamma_d)))
     print("comm_model: scene=%s cell_size=%g steps=%d dt=%.6g grids=%s halo_bytes_per_interface_node=%.6g "
           "halo_fit_max_rel_residual=%.4f halo_ideal=%d migrate_bytes_per_particle=%.6g "
-          "crossings_per_interface_node_per_step=%.6g crossings_fit_max_rel_residual=%.4f failed=none"
+          "crossings_per_interface_node_per_step=%.6g crossings_fit_max_rel_residual=%.4f %s failed=none"
           % (os.path.basename(args.scene), args.cell_size, args.steps, dt, ",".join(args.grids), alpha, alpha_err,
-             32 * dof, beta, gamma, gamma_err))
+             32 * dof, beta, gamma, gamma_err,
+             " ".join("crossings_per_%s_node_per_step=%.6g" % ("xyz"[d], g) for d, g in enumerate(gamma_d))))
     return 0
 
 
