@@ -1,7 +1,10 @@
 #include "firn/particles.hpp"
 
+#include <petsclog.h>
+
 #include <algorithm>
 #include <cstring>
+#include <tuple>
 
 namespace firn {
 
@@ -173,6 +176,21 @@ Migrator<dim>::~Migrator() {
   if (graph_ != MPI_COMM_NULL) MPI_Comm_free(&graph_);
 }
 
+namespace {
+/// Adds the migration's messages to PETSc's message log (its counters of sends and receives,
+/// which PETSc's own calls, the halo's scatter among them, update themselves), so that
+/// -log_view's FirnMigrate row shows them in its Mess and AvgLen columns: a count to and from
+/// every neighbour, and the particles to and from those with any.
+void log_messages(const std::vector<int>& sent, const std::vector<int>& received, int packed_doubles) {
+  for (const auto& [counts, ct, len] : {std::tuple{&sent, &petsc_isend_ct, &petsc_isend_len},
+                                        std::tuple{&received, &petsc_irecv_ct, &petsc_irecv_len}})
+    for (const int n : *counts) {
+      *ct += n > 0 ? 2 : 1;
+      *len += sizeof(int) + double(n) * packed_doubles * sizeof(double);
+    }
+}
+}  // namespace
+
 template <int dim>
 std::size_t Migrator<dim>::migrate(Particles<dim>& P, const std::vector<Leaver>& leavers) {
   const int W = P.packed_doubles();
@@ -205,6 +223,7 @@ std::size_t Migrator<dim>::migrate(Particles<dim>& P, const std::vector<Leaver>&
   FIRN_MPI(MPI_Neighbor_alltoallv(send_.data(), send_count.data(), send_displ.data(), particle, recv_.data(),
                                   recv_count.data(), recv_displ.data(), particle, graph_));
   FIRN_MPI(MPI_Type_free(&particle));
+  log_messages(send_count, recv_count, W);
 
   // Fill the holes the leavers left with the last particles that stay: O(particles moved), not
   // O(particles). The order changes, which the next sort by cell undoes. Invariant: slots from
