@@ -52,6 +52,8 @@ def main():
             sum((["--set", s] for s in sets), [])
         p = subprocess.run(cmd, capture_output=True, text=True)
         print("$", shlex.join(cmd), "->", p.returncode, flush=True)
+        with open(os.path.join(work, "interval_%d_np%d.stdout" % (interval, args.ranks)), "w") as fh:
+            fh.write(p.stdout)
         f = summary_fields(p.stdout)
         if p.returncode != 0 or f is None:
             print(p.stdout[-3000:], p.stderr[-3000:])
