@@ -119,25 +119,6 @@ void expect_halo_counts(const Scene& scene, int dof, const std::string& what) {
   }
 }
 
-const char* box_2d = R"(
-[domain]
-dim = 2
-lower = [0.0, 0.0]
-upper = [0.5, 0.34]
-cell_size = 0.02
-[time]
-end = 1.0
-[materials.jelly]
-model = "neo_hookean"
-[[bodies]]
-material = "jelly"
-shape = "box"
-lower = [0.1, 0.1]
-upper = [0.3, 0.2]
-[output]
-directory = "unused"
-)";
-
 const char* box_3d = R"(
 [domain]
 dim = 3
@@ -160,7 +141,7 @@ directory = "unused"
 TEST(HaloCounts, EqualTheDmdaSplit2D) {
   for (const char* kernel : {"quadratic", "cubic"})
     for (const int dof : {3, 5})
-      expect_halo_counts<2>(test::scene_from(box_2d, {std::string("physics.kernel=\"") + kernel + "\""}), dof,
+      expect_halo_counts<2>(test::scene_from(test::thrown_block, {std::string("physics.kernel=\"") + kernel + "\""}), dof,
                             std::string(kernel) + " dof " + std::to_string(dof));
 }
 
@@ -236,7 +217,7 @@ TEST(MigrationCounts, EqualTheParticlesThatArrived) {
 
 // move_to_owners after a new split: the counted particles are those whose owner changed.
 TEST(MigrationCounts, MoveToOwnersCountsTheParticlesThatChangedRank) {
-  const Scene scene = test::scene_from(box_2d);
+  const Scene scene = test::scene_from(test::thrown_block);
   Simulation<2> sim(PETSC_COMM_WORLD, scene);
   Particles<2> P = sim.particles();
   const auto before = ranks_by_id(P);
