@@ -170,7 +170,7 @@ DomainSpec read_domain(const TomlReader& c, const toml::table& t) {
   read_cells(c, d);
   read_faces(c, t, d);
   d.balance = c.choice(t, "balance", p, {Balance::particles, Balance::nodes}, std::optional<Balance>(Balance::particles));
-  d.rebalance_interval = c.small_integer(t, "rebalance_interval", p, 0, non_negative());
+  d.rebalance_interval = c.small_integer(t, "rebalance_interval", p, 50, non_negative());
   d.max_memory = c.number(t, "max_memory", p, 0.0, non_negative());
   return d;
 }

@@ -541,8 +541,9 @@ TEST(SceneErrors, BadChoices) {
 TEST(SceneParse, BalanceDefaultsToParticles) {
   EXPECT_EQ(parse(example).domain.balance, firn::Balance::particles);
   EXPECT_EQ(parse(example, {"domain.balance=\"nodes\""}).domain.balance, firn::Balance::nodes);
-  EXPECT_EQ(parse(example).domain.rebalance_interval, 0);
-  EXPECT_EQ(parse(example, {"domain.rebalance_interval=50"}).domain.rebalance_interval, 50);
+  EXPECT_EQ(parse(example).domain.rebalance_interval, 50);
+  EXPECT_EQ(parse(example, {"domain.rebalance_interval=0"}).domain.rebalance_interval, 0);
+  EXPECT_EQ(parse(example, {"domain.rebalance_interval=200"}).domain.rebalance_interval, 200);
   expect_error(example, {"domain.rebalance_interval", "(allowed: "}, {"domain.rebalance_interval=-1"});
 }
 

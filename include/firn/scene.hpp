@@ -56,7 +56,7 @@ struct DomainSpec {
   double cell_size = 0.01;
   std::array<std::array<WallSpec, 2>, 3> faces{};  // faces[axis][side]
   Balance balance = Balance::particles;
-  int rebalance_interval = 0;  // steps between balance checks (0: the initial split stays)
+  int rebalance_interval = 50;  // steps between balance checks (0: the initial split stays)
   /// Number of cells per axis, (upper - lower) / cell_size rounded; upper is snapped to it.
   std::array<int, 3> cells{1, 1, 1};
   double max_memory = 0;  // GiB per rank the run may need (0: the machine's available memory)
