@@ -48,6 +48,8 @@ template <int dim>
 Grid<dim>::Grid(MPI_Comm comm, const DomainSpec& domain, Spline spline, int dof, const Ranges& ranges)
     : comm_(comm), dx_(domain.cell_size), inv_dx_(1.0 / domain.cell_size), spline_(spline),
       pad_(firn::ghost_width(spline)), dof_(dof) {
+  static std::uint64_t grids_built = 0;
+  serial_ = ++grids_built;
   const int ghost_width = pad_;
   FIRN_MPI(MPI_Comm_rank(comm, &rank_));
   for (int d = 0; d < dim; ++d) {

@@ -454,7 +454,9 @@ class ImplicitIntegrator final : public Integrator<dim> {
 
   double update_grid(const StepInputs<dim>& in, Grid<dim>& grid) override {
     static const PetscLogEvent solve_event = register_log_event("FirnImplicitSolve");
-    if (!problem_ || &problem_->grid() != &grid || grid.dm() != grid_dm_) rebuild(grid);
+    // A new split (domain.rebalance_interval) builds a new grid, often at the old one's address
+    // and with its DM's: only the serial number tells them apart.
+    if (!problem_ || grid.serial() != grid_serial_) rebuild(grid);
     problem_->begin_step(in);
     double dt = in.dt;
     for (int attempt = 0;; ++attempt) {
@@ -499,7 +501,7 @@ class ImplicitIntegrator final : public Integrator<dim> {
     VecDestroy(&r_);
     if (problem_) FIRN_PETSC(SNESReset(snes_));
     problem_ = std::make_unique<ImplicitProblem<dim>>(grid, spec_);
-    grid_dm_ = grid.dm();
+    grid_serial_ = grid.serial();
     v_ = problem_->create_vector();
     FIRN_PETSC(VecDuplicate(v_, &r_));
     PetscInt n = 0, N = 0;
@@ -566,7 +568,7 @@ class ImplicitIntegrator final : public Integrator<dim> {
   SNES snes_ = nullptr;
   ::Mat hessian_ = nullptr;
   ::Vec v_ = nullptr, r_ = nullptr;
-  DM grid_dm_ = nullptr;
+  std::uint64_t grid_serial_ = 0;  // Grid::serial() of the grid problem_ was built for
   std::unique_ptr<ImplicitProblem<dim>> problem_;
   bool project_psd_ = true;
   long newton_ = 0, krylov_ = 0, retries_ = 0;

@@ -10,6 +10,7 @@
 #include <petscdmda.h>
 
 #include <array>
+#include <cstdint>
 #include <vector>
 
 #include "firn/comm_counters.hpp"
@@ -123,6 +124,11 @@ class Grid {
   /// Distinct neighbouring ranks (the 3^dim - 1 process-grid neighbours), without this rank.
   const std::vector<int>& neighbours() const { return neighbours_; }
 
+  /// Different for every Grid built in this process (from 1). A new split builds a new grid,
+  /// which may take the old one's address and its DM's: whatever keeps state derived from a
+  /// grid (the implicit integrator's DMDAs) compares this to know it is still the same.
+  std::uint64_t serial() const { return serial_; }
+
   DM dm() const { return da_; }
   ::Vec global_vector() const { return global_; }
   MPI_Comm comm() const { return comm_; }
@@ -146,6 +152,7 @@ class Grid {
   std::array<std::vector<int>, 3> node_to_proc_;  // per axis: node index -> process coordinate
   std::vector<int> neighbours_;
   Traffic p2g_traffic_, g2p_traffic_;  // per exchange
+  std::uint64_t serial_;
   CommCounters* counters_ = nullptr;
 };
 
