@@ -378,13 +378,16 @@ std::string write_checkpoint(MPI_Comm comm, const std::string& directory, const 
     write_attribute(root, "state_width", H5T_NATIVE_INT32, &state_width, file);
 
     H5Id group(h5(H5Gcreate2(root, "particles", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), "H5Gcreate2", file), H5Gclose);
-    std::size_t k = 0;
+    // Straight from the particle arrays, in pieces (no copy of a field, no MPI-IO call near 2 GiB).
+    std::vector<RowDataset> sets;
     P.for_each_field([&](const char* name, const auto& field, int width) {
       using T = typename std::decay_t<decltype(field)>::value_type;
-      write_dataset(comm, group.get(), out.dxpl.get(), file + ":/particles/", name, h5_type<T>(),
-                    {static_cast<unsigned long long>(width)}, slab, field.data());
-      write_attribute(group.get(), ("checksum_" + std::string(name)).c_str(), H5T_NATIVE_UINT64, &checksums[k++], file);
+      sets.push_back(rows_at(name, h5_type<T>(), {static_cast<unsigned long long>(width)}, sizeof(T) * std::size_t(width),
+                             field.data()));
     });
+    write_row_datasets(comm, group.get(), out.dxpl.get(), file + ":/particles/", sets, slab);
+    for (std::size_t k = 0; k < sets.size(); ++k)
+      write_attribute(group.get(), ("checksum_" + sets[k].name).c_str(), H5T_NATIVE_UINT64, &checksums[k], file);
     group.close("H5Gclose", file);
     killed_here_for_tests("particles");
 

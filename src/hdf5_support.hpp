@@ -11,7 +11,9 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <algorithm>
 #include <cstring>
+#include <deque>
 #include <filesystem>
 #include <stdexcept>
 #include <string>
@@ -210,17 +212,105 @@ inline void write_hyperslab(MPI_Comm comm, hid_t group, hid_t dxpl, const std::s
   }
 }
 
-/// Creates group/name of shape (n_total, shape...) and writes this rank's slab of rows.
-/// `where` prefixes the name in messages ("FILE:/particles/").
-inline void write_dataset(MPI_Comm comm, hid_t group, hid_t dxpl, const std::string& where, const std::string& name,
-                          hid_t type, const std::vector<unsigned long long>& shape, const Slab& slab, const void* data) {
-  std::vector<hsize_t> dims{slab.n_total}, local{slab.n_local}, start{slab.offset};
-  for (auto extent : shape) {
-    dims.push_back(extent);
-    local.push_back(extent);
-    start.push_back(0);
+/// One dataset of rows for write_row_datasets: `shape` per row, `row_bytes` bytes a row, and
+/// where this rank's rows [first, first + count) are (see ParticleField).
+struct RowDataset {
+  std::string name;
+  hid_t type;
+  std::vector<unsigned long long> shape;
+  std::size_t row_bytes;
+  ParticleField::Rows rows;
+};
+
+/// A RowDataset whose rows lie contiguous at `data`: each piece is read in place.
+inline RowDataset rows_at(std::string name, hid_t type, std::vector<unsigned long long> shape, std::size_t row_bytes,
+                          const void* data) {
+  const auto* base = static_cast<const unsigned char*>(data);
+  return {std::move(name), type, std::move(shape), row_bytes,
+          [base, row_bytes](std::size_t first, std::size_t) -> const void* { return base ? base + first * row_bytes : nullptr; }};
+}
+
+/// Collective: creates every dataset of `sets` under `group` with slab.n_total rows and writes
+/// this rank's slab in pieces of at most `piece_rows` rows: piece k of every dataset, then
+/// piece k + 1, so a computed field holds one piece at a time and the rows a piece needs from
+/// the particles are read once. Every rank makes the same number of H5Dwrite calls (the most
+/// any rank needs; a rank with fewer rows selects nothing), as collective I/O requires. A
+/// failure on any rank is agreed after each piece, and every rank throws the same
+/// OutputFailure. `where` prefixes the names in messages ("FILE:/particles/").
+inline void write_row_datasets(MPI_Comm comm, hid_t group, hid_t dxpl, const std::string& where,
+                               const std::vector<RowDataset>& sets, const Slab& slab,
+                               std::size_t piece_rows = kPieceRows) {
+  std::deque<H5Id> datasets;  // H5Id does not move; a deque never moves its elements
+  std::vector<std::vector<hsize_t>> dims(sets.size());
+  auto agree = [&](const std::string& error) {
+    const std::string agreed = agreed_error(comm, error, where);
+    if (agreed.empty()) return;
+    files_abandoned() = true;
+    throw OutputFailure(agreed);
+  };
+  agree(capture_error([&] {
+    for (std::size_t s = 0; s < sets.size(); ++s) {
+      dims[s] = {slab.n_total};
+      dims[s].insert(dims[s].end(), sets[s].shape.begin(), sets[s].shape.end());
+      H5Id space(h5(H5Screate_simple(int(dims[s].size()), dims[s].data(), nullptr), "H5Screate_simple",
+                    where + sets[s].name),
+                 H5Sclose);
+      datasets.emplace_back(h5(H5Dcreate2(group, sets[s].name.c_str(), sets[s].type, space.get(), H5P_DEFAULT,
+                                          H5P_DEFAULT, H5P_DEFAULT),
+                               "H5Dcreate2", where + sets[s].name),
+                            H5Dclose);
+    }
+  }));
+  // A dataset without elements has no storage (H5Dwrite would fail on its undefined address);
+  // its extents are the same everywhere, so every rank skips its writes together.
+  unsigned long long local = slab.n_local, most = 0;
+  FIRN_MPI_IN(where, MPI_Allreduce(&local, &most, 1, MPI_UNSIGNED_LONG_LONG, MPI_MAX, comm));
+  const std::size_t pieces = slab.n_total == 0 ? 0 : (most + piece_rows - 1) / piece_rows;
+  for (std::size_t k = 0; k < pieces; ++k) {
+    const std::size_t first = k * piece_rows;
+    const std::size_t count = first < slab.n_local ? std::min<std::size_t>(piece_rows, slab.n_local - first) : 0;
+    // Every dataset's write is collective: a rank whose write failed still takes part in the
+    // others', and the first failure is agreed after the piece.
+    std::string error;
+    for (std::size_t s = 0; s < sets.size(); ++s) {
+      hsize_t values = 1;
+      for (hsize_t extent : dims[s]) values *= extent;
+      if (values == 0) continue;  // no storage to write to (a state of width 0), on every rank
+      std::string failed = capture_error([&] {
+        const std::string what = where + sets[s].name;
+        // Whole rows [offset + first, + count) of the (rows, shape...) file space; the memory side
+        // is the same box, contiguous.
+        std::vector<hsize_t> start(dims[s].size(), 0), box = dims[s];
+        start[0] = slab.offset + first;
+        box[0] = count;
+        H5Id file_space(h5(H5Screate_simple(int(dims[s].size()), dims[s].data(), nullptr), "H5Screate_simple", what),
+                        H5Sclose);
+        H5Id mem_space(h5(H5Screate_simple(int(box.size()), box.data(), nullptr), "H5Screate_simple", what), H5Sclose);
+        if (count > 0) {
+          h5(H5Sselect_hyperslab(file_space.get(), H5S_SELECT_SET, start.data(), nullptr, box.data(), nullptr),
+             "H5Sselect_hyperslab", what);
+        } else {
+          h5(H5Sselect_none(file_space.get()), "H5Sselect_none", what);
+          h5(H5Sselect_none(mem_space.get()), "H5Sselect_none", what);
+        }
+        static const double dummy = 0;  // HDF5 wants a buffer even for no elements
+        const void* data = count > 0 ? sets[s].rows(first, count) : nullptr;
+        errno = 0;  // the system's reason, if the write fails in the file system (a full disk)
+        if (H5Dwrite(datasets[s].get(), sets[s].type, mem_space.get(), file_space.get(), dxpl, data ? data : &dummy) <
+            0) {
+          const int reason = errno;
+          throw std::runtime_error(what + ": H5Dwrite failed" + (reason ? std::string(": ") + std::strerror(reason) : "") +
+                                   hdf5_error_details());
+        }
+        if (k + 1 == pieces) write_failure_for_tests(comm, what);
+      });
+      if (error.empty()) error = std::move(failed);
+    }
+    agree(error);
   }
-  write_hyperslab(comm, group, dxpl, where + name, name, type, dims, start, local, data);
+  agree(capture_error([&] {
+    for (std::size_t s = 0; s < sets.size(); ++s) datasets[s].close("H5Dclose", where + sets[s].name);
+  }));
 }
 
 /// Scalar attribute on `object`; collective in parallel HDF5 (same value on every rank).

@@ -117,7 +117,7 @@ std::string validate_fields(const std::vector<ParticleField>& fields, std::size_
     for (auto extent : f.shape) {
       if (extent == 0) return where + ": zero extent in per-particle shape";
     }
-    if (n_local > 0 && f.data == nullptr) return where + ": null data for a non-empty rank";
+    if (n_local > 0 && f.data == nullptr && !f.rows) return where + ": null data for a non-empty rank";
     if (f.name == "position") {
       has_position = true;
       if (f.type != ParticleField::Type::f64 || f.shape.size() != 1 ||
@@ -225,15 +225,23 @@ void write_frame_file(MPI_Comm comm, int dim, const std::string& path, const std
   H5Id group(h5(H5Gcreate2(out.file.get(), "particles", H5P_DEFAULT, gcpl.get(), H5P_DEFAULT),
                 "H5Gcreate2(/particles)", file),
              H5Gclose);
+  std::vector<RowDataset> sets;
   for (const auto& f : fields) {
-    write_dataset(comm, group.get(), out.dxpl.get(), file + ":/particles/", f.name, native_type(f.type), f.shape, slab,
-                  f.data);
+    std::size_t row_bytes = f.type == ParticleField::Type::i32 ? 4 : 8;
+    for (auto extent : f.shape) row_bytes *= extent;
+    if (f.data != nullptr || !f.rows)
+      sets.push_back(rows_at(f.name, native_type(f.type), f.shape, row_bytes, f.data));
+    else
+      sets.push_back({f.name, native_type(f.type), f.shape, row_bytes, f.rows});
   }
   // Polyvertex connectivity 0..N-1: ParaView's readers draw no points without it.
-  std::vector<std::int64_t> connectivity(slab.n_local);
-  std::iota(connectivity.begin(), connectivity.end(), static_cast<std::int64_t>(slab.offset));
-  write_dataset(comm, group.get(), out.dxpl.get(), file + ":/particles/", kConnectivity, H5T_NATIVE_INT64, {}, slab,
-                connectivity.data());
+  std::vector<std::int64_t> connectivity;
+  sets.push_back({kConnectivity, H5T_NATIVE_INT64, {}, 8, [&](std::size_t first, std::size_t count) -> const void* {
+                    connectivity.resize(count);
+                    std::iota(connectivity.begin(), connectivity.end(), std::int64_t(slab.offset + first));
+                    return connectivity.data();
+                  }});
+  write_row_datasets(comm, group.get(), out.dxpl.get(), file + ":/particles/", sets, slab);
   group.close("H5Gclose", file);
   out.file.close("H5Fclose", file);
 }

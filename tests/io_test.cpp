@@ -9,6 +9,7 @@
 #include <mpi.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstdint>
@@ -16,6 +17,7 @@
 #include <filesystem>
 #include <fstream>
 #include <locale>
+#include <numeric>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -352,6 +354,59 @@ TEST(Output, EmptyFrameOnEveryRank) {
   EXPECT_EQ(read_attribute<std::uint64_t>(file, "particles"), 0u);
   std::vector<double> stress;
   read_dataset(file, "/particles/stress", {0, 3, 3}, &stress);
+  H5Fclose(file);
+}
+
+// A frame larger than a piece, with computed fields: rank r holds 2 pieces + 17 + r rows (rank 1
+// of 3 or 4 ranks none), so ranks write different numbers of pieces and the last ones select
+// nothing. The computed field is asked for every row once, never more than kPieceRows at a time,
+// in ascending pieces, and the file holds every value exactly.
+TEST(Output, ComputedFieldsAreWrittenInPieces) {
+  const int size = size_of(), rank = rank_of();
+  const std::string dir = scratch("pieces");
+  auto rows_on = [&](int r) -> std::size_t { return size > 2 && r == 1 ? 0 : 2 * firn::kPieceRows + 17 + r; };
+  auto first_row = [&](int r) { std::size_t f = 0; for (int q = 0; q < r; ++q) f += rows_on(q); return f; };
+  const std::size_t n = rows_on(rank), offset = first_row(rank);
+  std::vector<double> position(2 * n);
+  for (std::size_t i = 0; i < 2 * n; ++i) position[i] = value(0, offset * 2 + i, 0, 0);
+  std::vector<double> buffer;
+  std::vector<std::size_t> asked(n, 0);
+  std::size_t largest = 0, last_first = 0;
+  bool ascending = true;
+  auto squares = [&](std::size_t first, std::size_t count) -> const void* {
+    ascending = ascending && first >= last_first;
+    last_first = first;
+    largest = std::max(largest, count);
+    buffer.resize(count * 4);
+    for (std::size_t r = 0; r < count; ++r) {
+      ++asked[first + r];
+      for (int c = 0; c < 4; ++c) buffer[4 * r + c] = value(5, offset + first + r, c, 0);
+    }
+    return buffer.data();
+  };
+  using T = ParticleField::Type;
+  {
+    firn::Output out(MPI_COMM_WORLD, dir, 2);
+    out.write_particles(0, 0, 0.0, n,
+                        {{"position", {2}, T::f64, position.data()}, {"stress", {2, 2}, T::f64, nullptr, squares}});
+  }
+  EXPECT_LE(largest, firn::kPieceRows);
+  EXPECT_TRUE(ascending);
+  EXPECT_TRUE(std::all_of(asked.begin(), asked.end(), [](std::size_t k) { return k == 1; }));
+  MPI_Barrier(MPI_COMM_WORLD);
+  if (rank != 0) return;
+  const std::size_t total = first_row(size);
+  std::vector<double> expect_position(2 * total), expect_stress(4 * total);
+  for (std::size_t i = 0; i < 2 * total; ++i) expect_position[i] = value(0, i, 0, 0);
+  for (std::size_t p = 0; p < total; ++p)
+    for (int c = 0; c < 4; ++c) expect_stress[4 * p + c] = value(5, p, c, 0);
+  hid_t file = H5Fopen((fs::path(dir) / "particles_000000.h5").c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  ASSERT_GE(file, 0);
+  expect_dataset(file, "position", {total, 2}, expect_position);
+  expect_dataset(file, "stress", {total, 2, 2}, expect_stress);
+  std::vector<std::int64_t> connectivity(total);
+  std::iota(connectivity.begin(), connectivity.end(), std::int64_t(0));
+  expect_dataset(file, "connectivity", {total}, connectivity);
   H5Fclose(file);
 }
 

@@ -6,21 +6,33 @@
 #include <mpi.h>
 
 #include <array>
+#include <cstddef>
 #include <cstdint>
 #include <fstream>
+#include <functional>
 #include <string>
 #include <vector>
 
 namespace firn {
 
-/// One per-particle dataset of a frame: `n_local * prod(shape)` values at `data`.
+/// One per-particle dataset of a frame: `n_local * prod(shape)` values at `data`, or, for a
+/// field computed only to be written (J, the stress), `rows`: it returns this rank's rows
+/// [first, first + count) in a buffer of its own, valid until its next call. The file is written
+/// in pieces of at most kPieceRows rows, so such a field never exists whole.
 struct ParticleField {
   enum class Type { f64, i32, u64 };
+  using Rows = std::function<const void*(std::size_t first, std::size_t count)>;
   std::string name;                // dataset name under /particles
   std::vector<unsigned long long> shape;  // per-particle shape: {} scalar, {dim}, {dim, dim}
   Type type = Type::f64;
   const void* data = nullptr;
+  Rows rows{};  // used when data is null
 };
+
+/// Rows per piece of a particle file (frames and checkpoints): bounds the buffers of computed
+/// fields (64 Ki rows x 9 doubles = 4.5 MiB for a 3-D stress) and keeps every MPI-IO call far
+/// below its 2 GiB count limit, whatever the particles per rank.
+inline constexpr std::size_t kPieceRows = std::size_t(1) << 16;
 
 /// One rank's part of a grid frame: its box of nodes of a regular grid of `nodes` nodes per
 /// axis (x, y, z; z = 1 in 2-D), whose node (i, j, k) is at origin + (i, j, k) spacing.
