@@ -475,7 +475,7 @@ Particles<dim> read_checkpoint_particles(MPI_Comm comm, const CheckpointHeader& 
   const std::string error = capture_error([&] {
     QuietHdf5 quiet;
     H5Id fapl(mpio_access(comm, h.path), H5Pclose);
-    H5Id dxpl(collective_transfer(h.path), H5Pclose);
+    H5Id dxpl(data_transfer(h.path), H5Pclose);
     H5Id file(h5(H5Fopen(h.path.c_str(), H5F_ACC_RDONLY, fapl.get()), "H5Fopen", h.path), H5Fclose);
     H5Id group(h5(H5Gopen2(file.get(), "particles", H5P_DEFAULT), "H5Gopen2(/particles)", h.path), H5Gclose);
     P.for_each_field([&](const char* name, auto& field, int width) {
@@ -491,17 +491,13 @@ Particles<dim> read_checkpoint_particles(MPI_Comm comm, const CheckpointHeader& 
       }
       H5Id type(h5(H5Dget_type(dataset.get()), "H5Dget_type", what), H5Tclose);
       if (H5Tget_size(type.get()) != sizeof(T)) throw std::runtime_error(what + ": values of the wrong size");
-      const hsize_t start[2] = {offset, 0}, count[2] = {n, hsize_t(width)};
-      H5Id memory(h5(H5Screate_simple(2, count, nullptr), "H5Screate_simple", what), H5Sclose);
-      if (n > 0 && width > 0) {
+      // This rank's rows in pieces (the transfer is independent): no MPI-IO call near 2 GiB.
+      for (hsize_t first = 0; first < n && width > 0; first += kPieceRows) {
+        const hsize_t rows = std::min<hsize_t>(kPieceRows, n - first);
+        const hsize_t start[2] = {offset + first, 0}, count[2] = {rows, hsize_t(width)};
+        H5Id memory(h5(H5Screate_simple(2, count, nullptr), "H5Screate_simple", what), H5Sclose);
         h5(H5Sselect_hyperslab(space.get(), H5S_SELECT_SET, start, nullptr, count, nullptr), "H5Sselect_hyperslab", what);
-      } else {
-        h5(H5Sselect_none(space.get()), "H5Sselect_none", what);
-        h5(H5Sselect_none(memory.get()), "H5Sselect_none", what);
-      }
-      static T dummy{};
-      if (dims[0] * dims[1] > 0) {
-        h5(H5Dread(dataset.get(), h5_type<T>(), memory.get(), space.get(), dxpl.get(), field.empty() ? &dummy : field.data()),
+        h5(H5Dread(dataset.get(), h5_type<T>(), memory.get(), space.get(), dxpl.get(), field.data() + first * width),
            "H5Dread", what);
       }
       sums.push_back(rows_checksum(field.data(), sizeof(T) * std::size_t(width), n, offset));

@@ -100,22 +100,29 @@ RunEstimate estimate_dim(const Scene& scene, int ranks) {
   e.dof = grid_dof(dim, scene.physics.transfer);
   const int width = scene_state_width<dim>(scene);
   const double packed = 2 * dim + 2 * dim * dim + 2 + width + 2;  // Particles::packed_doubles
-  // Storage with an eighth of growth room (Particles::make_room), a sort's and a migration's
-  // scratch (a key and an index), and a frame's computed fields (J, pressure, stress, the
-  // models' datasets, the connectivity) while it is written.
-  const double frame_fields = 1 + 1 + dim * dim + width + 1;
-  double per_particle = 8 * (1.125 * packed + 2 + frame_fields);
-  // Vectors per node: the global and the ghosted local vector of the grid, and the DMDA's maps.
-  double per_node = 8.0 * e.dof * 2.5 + 16;
+  // Measured against peak RSS (bench/big_snow.py, bench/README.md "Memory"): the particles'
+  // arrays (packed doubles, the material an int32) with seeding's 1/64 room, and a sort's
+  // permutation (4 bytes) and done-bits. Frames and checkpoints are written in pieces of
+  // kPieceRows rows, so their buffers are a constant (below), not per particle; migration's
+  // scratch is sized by the particles that move.
+  double per_particle = (8 * packed - 4) * (1 + 1.0 / 64) + 4 + 0.125;
+  // Per owned node: the global and the ghosted local vector, the DMDA's local-to-global map and
+  // the sort's bucket starts (4 bytes each).
+  double per_node = 8.0 * e.dof * 2 + 8;
+  double per_ghost = 8.0 * e.dof + 4;  // a ghost node: in the local vector and the map only
   if (scene.time.integrator == TimeIntegrator::implicit_euler) {
     per_particle += 8.0 * (3 * dim * dim + dim * (dim - 1));  // the stored principal tangent
     per_node += 8.0 * dim * 14;  // SNES, KSP (CG) and the problem's vectors, the block preconditioner
   }
   e.particle_bytes = per_particle;
   e.node_bytes = per_node;
-  // The particle split makes the counts even; a node split is even in nodes. Ghost nodes
-  // (two layers per side of a slab) are part of the per-node figure's 2.5.
-  e.memory_per_rank = (e.particles * per_particle + e.grid_nodes * per_node) / ranks + 64.0 * 1048576;  // + the libraries
+  // The particle split makes the counts even; a node split is even in nodes. Each rank's ghost
+  // layers: `pad` nodes on both sides of a cut across the longest axis (a slab; a split along
+  // more axes has a smaller surface per rank, so this bounds it).
+  const double longest = double(*std::max_element(e.nodes.begin(), e.nodes.begin() + dim));
+  const double ghosts = ranks > 1 ? 2.0 * pad * e.grid_nodes / longest : 0;
+  e.memory_per_rank = (e.particles * per_particle + e.grid_nodes * per_node) / ranks + ghosts * per_ghost +
+                      kPieceBufferBytes + kLibraryBytes;
   if (scene.output.enabled) {
     const OutputSpec& O = scene.output;
     const double interval = O.interval > 0 ? O.interval : scene.time.end;

@@ -234,7 +234,8 @@ inline RowDataset rows_at(std::string name, hid_t type, std::vector<unsigned lon
 /// this rank's slab in pieces of at most `piece_rows` rows: piece k of every dataset, then
 /// piece k + 1, so a computed field holds one piece at a time and the rows a piece needs from
 /// the particles are read once. Every rank makes the same number of H5Dwrite calls (the most
-/// any rank needs; a rank with fewer rows selects nothing), as collective I/O requires. A
+/// any rank needs; a rank with fewer rows selects nothing), so the transfer list may be
+/// collective as well as independent. A
 /// failure on any rank is agreed after each piece, and every rank throws the same
 /// OutputFailure. `where` prefixes the names in messages ("FILE:/particles/").
 inline void write_row_datasets(MPI_Comm comm, hid_t group, hid_t dxpl, const std::string& where,
@@ -337,15 +338,19 @@ inline void write_array_attribute(hid_t object, const char* name, hid_t type, hs
   attribute.close("H5Aclose", what);
 }
 
-/// A file access list for MPI-IO on `comm`, and a transfer list for collective writes.
+/// A file access list for MPI-IO on `comm`, and the transfer list of the raw-data writes.
+/// Independent, not collective: each rank's rows of a piece are one contiguous block of the
+/// file, which needs no aggregation, and Open MPI's collective two-phase write of a piece took
+/// twice as long here (2 ranks, 830 000 particles: frames 2.27 -> 1.33 s, checkpoint 2.65 ->
+/// 1.20 s). The metadata (file, datasets, attributes) is still created collectively.
 inline hid_t mpio_access(MPI_Comm comm, const std::string& file) {
   H5Id fapl(h5(H5Pcreate(H5P_FILE_ACCESS), "H5Pcreate(FILE_ACCESS)", file), H5Pclose);
   h5(H5Pset_fapl_mpio(fapl.get(), comm, MPI_INFO_NULL), "H5Pset_fapl_mpio", file);
   return fapl.release();
 }
-inline hid_t collective_transfer(const std::string& file) {
+inline hid_t data_transfer(const std::string& file) {
   H5Id dxpl(h5(H5Pcreate(H5P_DATASET_XFER), "H5Pcreate(DATASET_XFER)", file), H5Pclose);
-  h5(H5Pset_dxpl_mpio(dxpl.get(), H5FD_MPIO_COLLECTIVE), "H5Pset_dxpl_mpio", file);
+  h5(H5Pset_dxpl_mpio(dxpl.get(), H5FD_MPIO_INDEPENDENT), "H5Pset_dxpl_mpio", file);
   return dxpl.release();
 }
 
@@ -356,7 +361,7 @@ struct CollectiveFile {
   CollectiveFile(MPI_Comm comm, const std::string& path, const std::string& name, long step, double time,
                  int dim)
       : fapl(mpio_access(comm, name), H5Pclose),
-        dxpl(collective_transfer(name), H5Pclose),
+        dxpl(data_transfer(name), H5Pclose),
         file(h5(H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl.get()), "H5Fcreate", path), H5Fclose) {
     const std::int64_t step64 = step;
     const std::int32_t dim32 = dim;

@@ -37,9 +37,10 @@ void print_check_report(const Simulation<dim>& sim, const Totals& t0, const RunE
   for (int d = 1; d < dim; ++d) std::printf(" x %lld", static_cast<long long>(nodes[d]));
   std::printf(" nodes (%.0f, including %d padding node(s) per side), cell size %g m\n", grid_nodes,
               sim.grid().pad(), scene.domain.cell_size);
-  std::printf("estimated memory %.1f MiB (particles %.1f MiB, grid %.1f MiB, libraries 64 MiB per rank), %.1f MiB per rank on %d rank(s)\n",
+  std::printf("estimated memory %.1f MiB (particles %.1f MiB, grid %.1f MiB, libraries and buffers %.0f MiB per rank), %.1f MiB per rank on %d rank(s)\n",
               e.memory_per_rank * size / 1048576.0, e.particles * e.particle_bytes / 1048576.0,
-              e.grid_nodes * e.node_bytes / 1048576.0, e.memory_per_rank / 1048576.0, size);
+              e.grid_nodes * e.node_bytes / 1048576.0, (kLibraryBytes + kPieceBufferBytes) / 1048576.0,
+              e.memory_per_rank / 1048576.0, size);
   if (scene.output.enabled)
     std::printf("estimated output %s: %.0f frames of %s, %d checkpoint(s) of %s\n", format_bytes(e.output_bytes).c_str(),
                 e.frames, format_bytes(e.frame_bytes).c_str(), scene.output.checkpoints_kept,

@@ -16,6 +16,12 @@
 
 namespace firn {
 
+/// What every rank holds whatever the scene: MPI, PETSc, HDF5 and the executable (the resident
+/// size of a run on an 8^3 grid, bench/README.md "Memory"), and a frame's piece buffers (J,
+/// pressure, stress and the state columns of kPieceRows particles, the connectivity).
+inline constexpr double kLibraryBytes = 48.0 * 1048576;
+inline constexpr double kPieceBufferBytes = 8.0 * 1048576;
+
 struct RunEstimate {
   double particles = 0;      // total over all bodies
   bool particles_exact = true;  // counted (false: volume x lattice density, for large curved bodies)
