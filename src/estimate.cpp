@@ -106,9 +106,9 @@ RunEstimate estimate_dim(const Scene& scene, int ranks) {
   // kPieceRows rows, so their buffers are a constant (below), not per particle; migration's
   // scratch is sized by the particles that move.
   double per_particle = (8 * packed - 4) * (1 + 1.0 / 64) + 4 + 0.125;
-  // Per owned node: the global and the ghosted local vector, the DMDA's local-to-global map and
-  // the sort's bucket starts (4 bytes each).
-  double per_node = 8.0 * e.dof * 2 + 8;
+  // Per owned node: the global and the ghosted local vector (one vector on one rank, Grid), the
+  // DMDA's local-to-global map and the sort's bucket starts (4 bytes each).
+  double per_node = 8.0 * e.dof * (ranks > 1 ? 2 : 1) + 8;
   double per_ghost = 8.0 * e.dof + 4;  // a ghost node: in the local vector and the map only
   if (scene.time.integrator == TimeIntegrator::implicit_euler) {
     per_particle += 8.0 * (3 * dim * dim + dim * (dim - 1));  // the stored principal tangent

@@ -34,8 +34,19 @@ Grid<dim>::Grid(MPI_Comm comm, const DomainSpec& domain, Spline spline, int dof,
   }
   FIRN_PETSC(DMSetFromOptions(da_));
   FIRN_PETSC(DMSetUp(da_));
-  FIRN_PETSC(DMCreateLocalVector(da_, &local_));
   FIRN_PETSC(DMCreateGlobalVector(da_, &global_));
+  // On one rank there are no ghost nodes (no periodic axes): the local vector would be a copy
+  // of the global one, with the same layout. Share it: a third less grid memory (32 bytes per
+  // node in 3-D) and no copies for the two halo exchanges.
+  int size = 1;
+  FIRN_MPI(MPI_Comm_size(comm, &size));
+  one_vector_ = size == 1;
+  if (one_vector_) {
+    local_ = global_;
+    FIRN_PETSC(PetscObjectReference(reinterpret_cast<PetscObject>(global_)));
+  } else {
+    FIRN_PETSC(DMCreateLocalVector(da_, &local_));
+  }
 
   PetscInt s[3], m[3], gs[3], gm[3], P[3];
   FIRN_PETSC(DMDAGetCorners(da_, &s[0], &s[1], &s[2], &m[0], &m[1], &m[2]));
@@ -112,6 +123,10 @@ std::array<int, 3> Grid<dim>::rank_coords(int rank) const {
 
 template <int dim>
 double* Grid<dim>::begin_p2g() {
+  if (one_vector_ && global_array_) {  // the owned array of the last step is this array
+    FIRN_PETSC(VecRestoreArray(global_, &global_array_));
+    global_array_ = nullptr;
+  }
   FIRN_PETSC(VecZeroEntries(local_));
   FIRN_PETSC(VecGetArray(local_, &local_array_));
   return local_array_;
@@ -119,6 +134,10 @@ double* Grid<dim>::begin_p2g() {
 
 template <int dim>
 double* Grid<dim>::scatter_add() {
+  if (one_vector_) {  // the P2G sums are the owned values already
+    std::swap(global_array_, local_array_);
+    return global_array_;
+  }
   FIRN_PETSC(VecRestoreArray(local_, &local_array_));
   local_array_ = nullptr;
   FIRN_PETSC(VecZeroEntries(global_));
@@ -130,12 +149,18 @@ double* Grid<dim>::scatter_add() {
 
 template <int dim>
 double* Grid<dim>::owned_array() {
+  if (one_vector_ && local_array_) std::swap(global_array_, local_array_);  // one Vec, one array
   if (!global_array_) FIRN_PETSC(VecGetArray(global_, &global_array_));
   return global_array_;
 }
 
 template <int dim>
 const double* Grid<dim>::gather() {
+  if (one_vector_) {
+    if (global_array_) std::swap(global_array_, local_array_);
+    if (!local_array_) FIRN_PETSC(VecGetArray(local_, &local_array_));
+    return local_array_;
+  }
   if (global_array_) FIRN_PETSC(VecRestoreArray(global_, &global_array_));
   global_array_ = nullptr;
   FIRN_PETSC(DMGlobalToLocalBegin(da_, global_, INSERT_VALUES, local_));

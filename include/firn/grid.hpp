@@ -123,6 +123,7 @@ class Grid {
   int rank_ = 0;
   DM da_ = nullptr;
   ::Vec local_ = nullptr, global_ = nullptr;  // PETSc vectors (firn::Vec is Eigen)
+  bool one_vector_ = false;  // one rank: local_ is global_ (no ghosts), the exchanges copy nothing
   double* local_array_ = nullptr;
   double* global_array_ = nullptr;
   double dx_, inv_dx_;
