@@ -378,13 +378,16 @@ std::string write_checkpoint(MPI_Comm comm, const std::string& directory, const 
     write_attribute(root, "state_width", H5T_NATIVE_INT32, &state_width, file);
 
     H5Id group(h5(H5Gcreate2(root, "particles", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), "H5Gcreate2", file), H5Gclose);
-    std::size_t k = 0;
+    // Straight from the particle arrays, in pieces (no copy of a field, no MPI-IO call near 2 GiB).
+    std::vector<RowDataset> sets;
     P.for_each_field([&](const char* name, const auto& field, int width) {
       using T = typename std::decay_t<decltype(field)>::value_type;
-      write_dataset(comm, group.get(), out.dxpl.get(), file + ":/particles/", name, h5_type<T>(),
-                    {static_cast<unsigned long long>(width)}, slab, field.data());
-      write_attribute(group.get(), ("checksum_" + std::string(name)).c_str(), H5T_NATIVE_UINT64, &checksums[k++], file);
+      sets.push_back(rows_at(name, h5_type<T>(), {static_cast<unsigned long long>(width)}, sizeof(T) * std::size_t(width),
+                             field.data()));
     });
+    write_row_datasets(comm, group.get(), out.dxpl.get(), file + ":/particles/", sets, slab);
+    for (std::size_t k = 0; k < sets.size(); ++k)
+      write_attribute(group.get(), ("checksum_" + sets[k].name).c_str(), H5T_NATIVE_UINT64, &checksums[k], file);
     group.close("H5Gclose", file);
     killed_here_for_tests("particles");
 
@@ -472,7 +475,7 @@ Particles<dim> read_checkpoint_particles(MPI_Comm comm, const CheckpointHeader& 
   const std::string error = capture_error([&] {
     QuietHdf5 quiet;
     H5Id fapl(mpio_access(comm, h.path), H5Pclose);
-    H5Id dxpl(collective_transfer(h.path), H5Pclose);
+    H5Id dxpl(data_transfer(h.path), H5Pclose);
     H5Id file(h5(H5Fopen(h.path.c_str(), H5F_ACC_RDONLY, fapl.get()), "H5Fopen", h.path), H5Fclose);
     H5Id group(h5(H5Gopen2(file.get(), "particles", H5P_DEFAULT), "H5Gopen2(/particles)", h.path), H5Gclose);
     P.for_each_field([&](const char* name, auto& field, int width) {
@@ -488,17 +491,13 @@ Particles<dim> read_checkpoint_particles(MPI_Comm comm, const CheckpointHeader& 
       }
       H5Id type(h5(H5Dget_type(dataset.get()), "H5Dget_type", what), H5Tclose);
       if (H5Tget_size(type.get()) != sizeof(T)) throw std::runtime_error(what + ": values of the wrong size");
-      const hsize_t start[2] = {offset, 0}, count[2] = {n, hsize_t(width)};
-      H5Id memory(h5(H5Screate_simple(2, count, nullptr), "H5Screate_simple", what), H5Sclose);
-      if (n > 0 && width > 0) {
+      // This rank's rows in pieces (the transfer is independent): no MPI-IO call near 2 GiB.
+      for (hsize_t first = 0; first < n && width > 0; first += kPieceRows) {
+        const hsize_t rows = std::min<hsize_t>(kPieceRows, n - first);
+        const hsize_t start[2] = {offset + first, 0}, count[2] = {rows, hsize_t(width)};
+        H5Id memory(h5(H5Screate_simple(2, count, nullptr), "H5Screate_simple", what), H5Sclose);
         h5(H5Sselect_hyperslab(space.get(), H5S_SELECT_SET, start, nullptr, count, nullptr), "H5Sselect_hyperslab", what);
-      } else {
-        h5(H5Sselect_none(space.get()), "H5Sselect_none", what);
-        h5(H5Sselect_none(memory.get()), "H5Sselect_none", what);
-      }
-      static T dummy{};
-      if (dims[0] * dims[1] > 0) {
-        h5(H5Dread(dataset.get(), h5_type<T>(), memory.get(), space.get(), dxpl.get(), field.empty() ? &dummy : field.data()),
+        h5(H5Dread(dataset.get(), h5_type<T>(), memory.get(), space.get(), dxpl.get(), field.data() + first * width),
            "H5Dread", what);
       }
       sums.push_back(rows_checksum(field.data(), sizeof(T) * std::size_t(width), n, offset));
