@@ -7,15 +7,19 @@ Runs, interleaved so that machine noise hits every configuration alike, N times 
   firn-2   Firn on 2 MPI ranks
   baseline Firn on 1 rank on a tiny grid (8^3 cells, 512 particles): the library footprint
            (MPI + PETSc + HDF5 + executable) that is paid whatever the problem size
-  firn-nh  (--model snow only) Firn on 1 rank on the Neo-Hookean cube: the snow / Neo-Hookean
-           cost ratio of Firn itself (refmpm has no snow model; firn-1 is compared with its
-           Neo-Hookean figure)
+  firn-nh  (--model other than neohookean) Firn on 1 rank on the Neo-Hookean cube: the model's
+           cost over Neo-Hookean in Firn itself (refmpm has Neo-Hookean only; firn-1 is compared
+           with its Neo-Hookean figure)
+  firn-T   (--transfers T,...) firn-1 with physics.transfer = T (apic, flip, pic)
+The compaction models (snow_compaction, sand_compaction) run refmpm, firn-1, firn-2 and firn-nh
+only, and print the share of particle-steps whose return mapping yielded.
 and prints medians of particle-steps per second, the ratios against the targets, and the peak
 memory per particle. It is a measurement, not a test: it exits 0 when targets are missed (and
 says MISSED), and non-zero only when a program fails to build or run.
 
 Usage: python3 bench/run_bench.py --build build [--repeats 3] [--grid 64] [--steps 30]
-                                   [--model neohookean|snow] [--refmpm-src FILE]
+                                   [--model neohookean|snow|snow_compaction|sand_compaction]
+                                   [--transfers apic,flip] [--refmpm-src FILE]
 Standard library only.
 """
 import argparse
@@ -47,15 +51,25 @@ DEFAULT_REFMPM_SRC = os.path.join(HERE, "refmpm.cpp")
 MODELS = {
     "neohookean": ("neohookean", "neohookean_cube.toml"),
     "snow": ("neohookean", "snow_cube.toml"),
+    # Squeezed blocks where most particle-steps yield (the plastic path, not only its test).
+    "snow_compaction": ("neohookean", "snow_compaction.toml"),
+    "sand_compaction": ("neohookean", "sand_compaction.toml"),
 }
+COMPACTION = ("snow_compaction", "sand_compaction")
+# The compaction scenes must yield on at least this share of the particle-steps to measure the
+# plastic path (the target of the "Speed and scale" issue).
+YIELD_SHARE_TARGET = 0.30
 
-# firn-1 / refmpm target per model: Neo-Hookean against Neo-Hookean >= 1.5 (aim 2.0); snow
-# (fixed-corotated + clamp + hardening) against refmpm's Neo-Hookean >= 1.0 (issue #3).
-FIRN1_TARGET = {"neohookean": (1.5, "aim 2.0"), "snow": (1.0, "snow vs refmpm's Neo-Hookean")}
+# firn-1 / refmpm target per model: Neo-Hookean against Neo-Hookean >= 2.5 (aim 3.0, the
+# "Speed and scale" issue; 1.5 before); the plastic models against refmpm's Neo-Hookean >= 1.0
+# (issue #3).
+FIRN1_TARGET = {"neohookean": (2.5, "aim 3.0"), "snow": (1.0, "snow vs refmpm's Neo-Hookean"),
+                "snow_compaction": (1.0, "clamping snow vs refmpm's Neo-Hookean"),
+                "sand_compaction": (1.0, "yielding sand vs refmpm's Neo-Hookean")}
 
 TARGETS = {
-    "firn1_over_refmpm": (">=", 1.5, "aim 2.0"),
-    "firn2_over_firn1": (">=", 1.7, ""),
+    "firn1_over_refmpm": (">=", 2.5, "aim 3.0"),
+    "firn2_over_firn1": (">=", 1.9, ""),
     "bytes_per_particle": ("<=", 300.0, ""),
 }
 
@@ -266,6 +280,10 @@ def run_firn(args, firn, scene, np_, overrides, timeout, extra=(), inspect=None)
         result = {"steps": int(m.group(1)), "particles": int(m.group(2)), "seconds": float(m.group(3)),
                   "ps": float(m.group(4)), "rss_kB": max(rss), "rss_sum_kB": sum(rss), "wall": wall,
                   "cpu_share": share, "cmd": cmd}
+        # Plastic scenes: the share of particle-steps whose return mapping yielded.
+        y = re.search(r"^summary: .* yielded_particle_steps=(\d+)", out, re.M)
+        if y:
+            result["yielded_share"] = int(y.group(1)) / max(1, result["steps"] * result["particles"])
         if inspect is not None:
             result.update(inspect(out_dir, out))
         return result
@@ -341,6 +359,8 @@ def main():
     ap.add_argument("--steps", type=int, default=30, help="time steps (default 30)")
     ap.add_argument("--model", default="neohookean", choices=sorted(MODELS), help="material model")
     ap.add_argument("--scene", help="Firn scene (default bench/<model>_cube.toml)")
+    ap.add_argument("--transfers", default="", metavar="LIST",
+                    help="more firn-1 runs with these physics.transfer values, e.g. apic,flip")
     ap.add_argument("--refmpm-src", default=DEFAULT_REFMPM_SRC,
                     help="reference loop source (default bench/refmpm.cpp)")
     ap.add_argument("--cxx", default="g++", help="compiler for refmpm (default g++)")
@@ -349,6 +369,11 @@ def main():
     if args.repeats < 1 or args.grid < 4 or args.steps < 1:
         ap.error("--repeats >= 1, --grid >= 4, --steps >= 1")
 
+    extra_transfers = [t for t in args.transfers.split(",") if t]
+    for t in extra_transfers:
+        if t not in ("mls", "apic", "pic", "flip"):
+            ap.error("--transfers: unknown transfer %r (mls, apic, pic, flip)" % t)
+    compaction = args.model in COMPACTION
     ref_model, scene_name = MODELS[args.model]
     TARGETS["firn1_over_refmpm"] = (">=",) + FIRN1_TARGET[args.model]
     nh_scene = os.path.join(HERE, MODELS["neohookean"][1]) if args.model != "neohookean" else None
@@ -393,11 +418,18 @@ def main():
         ("refmpm", lambda: run_refmpm(refmpm, ref_model, args.grid, args.steps, args.timeout)),
         ("firn-1", lambda: run_firn(args, firn, scene, 1, overrides, args.timeout)),
         ("firn-2", lambda: run_firn(args, firn, scene, 2, overrides, args.timeout)),
-        ("baseline", lambda: run_firn(args, firn, scene, 1, base_overrides, args.timeout)),
-        ("gridbase", lambda: run_firn(args, firn, scene, 1, grid_overrides, args.timeout)),
-        # The cubic B-spline (physics.kernel = "cubic"): 4^3 nodes per particle instead of 3^3.
-        ("firn-cubic", lambda: run_firn(args, firn, scene, 1, overrides + ['physics.kernel="cubic"'], args.timeout)),
     ]
+    if not compaction:  # the memory and kernel figures: the same for every model
+        configs += [
+            ("baseline", lambda: run_firn(args, firn, scene, 1, base_overrides, args.timeout)),
+            ("gridbase", lambda: run_firn(args, firn, scene, 1, grid_overrides, args.timeout)),
+            # The cubic B-spline (physics.kernel = "cubic"): 4^3 nodes per particle instead of 3^3.
+            ("firn-cubic", lambda: run_firn(args, firn, scene, 1, overrides + ['physics.kernel="cubic"'],
+                                            args.timeout)),
+        ]
+    for t in extra_transfers:
+        configs.append(("firn-" + t, lambda t=t: run_firn(args, firn, scene, 1,
+                                                          overrides + ['physics.transfer="%s"' % t], args.timeout)))
     if nh_scene:  # the same grid and dt (same rho, E, nu) with Firn's Neo-Hookean cube
         configs.append(("firn-nh", lambda: run_firn(args, firn, nh_scene, 1, overrides, args.timeout)))
     def describe(r):
@@ -412,6 +444,7 @@ def main():
     ref, f1, f2, base, gbase = (results[k] for k in ("refmpm", "firn-1", "firn-2", "baseline", "gridbase"))
     fnh = results.get("firn-nh", [])
     fcubic = results.get("firn-cubic", [])
+    ftransfer = {t: results.get("firn-" + t, []) for t in extra_transfers}
     log()
     log("load after: %s" % loadavg())
     # Sanity: the same problem.
@@ -460,6 +493,17 @@ def main():
         log("%-34s %14.3f  (best of %d each; medians: %.3f; issue #3 budget <= 1.2)" % (
             "cost %s / neo-hookean (firn-1)" % args.model, nh_cost, len(f1), med(fnh, "ps") / med(f1, "ps")))
     log("%-34s %14.3f  target >= 1.7: %s" % ("ratio firn-2 / firn-1", r2, verdict("firn2_over_firn1", r2)))
+    for t, rows in ftransfer.items():
+        if rows and ref:
+            lo, hi = spread(rows, "ps")
+            log("%-34s %14.4e  [%.4e .. %.4e]" % ("firn-%s particle-steps/s" % t, med(rows, "ps"), lo, hi))
+            log("%-34s %14.3f  (firn-1 with physics.transfer = \"%s\")" % (
+                "ratio firn-%s / refmpm" % t, med(rows, "ps") / ref_ps, t))
+    share = nan
+    if compaction and f1:
+        share = med(f1, "yielded_share")
+        log("%-34s %14.3f  target >= %g: %s (particle-steps whose return mapping yielded)" % (
+            "yield share firn-1", share, YIELD_SHARE_TARGET, "MET" if share >= YIELD_SHARE_TARGET else "MISSED"))
     if fcubic and f1:
         lo, hi = spread(fcubic, "ps")
         log("%-34s %14.4e  [%.4e .. %.4e]" % ("firn-cubic particle-steps/s", med(fcubic, "ps"), lo, hi))
@@ -505,8 +549,14 @@ def main():
     for name, msg in failures.items():
         log("FAILED %s: %s" % (name, msg))
 
-    met = sum(verdict(k, v) == "MET" for k, v in (("firn1_over_refmpm", r1), ("firn2_over_firn1", r2),
-                                                  ("bytes_per_particle", bpp_particles)))
+    # The targets of this run: speed and scaling; memory (not measured in the compaction runs)
+    # or, for those, the yield share.
+    verdicts = [verdict("firn1_over_refmpm", r1), verdict("firn2_over_firn1", r2)]
+    if compaction:
+        verdicts.append("MET" if share >= YIELD_SHARE_TARGET else "MISSED")
+    else:
+        verdicts.append(verdict("bytes_per_particle", bpp_particles))
+    met = verdicts.count("MET")
     fields = [
         ("model", args.model), ("grid", args.grid), ("steps", args.steps), ("particles", particles),
         ("repeats", args.repeats), ("nproc", mach["nproc"]),
@@ -516,6 +566,10 @@ def main():
         ("bytes_per_particle_particles_only", "%.1f" % bpp_particles),
         ("targets_met", "%d/3" % met), ("failed", ",".join(failures) or "none"),
     ]
+    for t, rows in ftransfer.items():
+        fields.insert(-2, ("firn_%s_over_refmpm" % t, "%.3f" % (med(rows, "ps") / ref_ps if rows and ref else nan)))
+    if compaction:
+        fields.insert(-2, ("yielded_share", "%.3f" % share))
     if fnh:
         fields.insert(-2, ("firn1_nh_ps", "%.4e" % med(fnh, "ps")))
         fields.insert(-2, ("cost_over_neohookean", "%.3f" % nh_cost))

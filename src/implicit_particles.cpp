@@ -28,8 +28,9 @@ struct Stencil {
   FIRN_INLINE Mat<dim> gradient(const double* local) const {
     Mat<dim> G;
     if constexpr (scheme == Transfer::mls) {
-      Vec<dim> v;
-      gather_mls<dim, Kernel>(box, L, local, v, G);
+      const MlsSums<dim> sums = gather_mls<dim, Kernel>(box, L, local);
+      for (int i = 0; i < dim; ++i)
+        for (int j = 0; j < dim; ++j) G(i, j) = momentum<dim>(sums.b[j], i);
       G *= Kernel::inertia_inv * inv_dx;
     } else {
       double g[dim][dim] = {};

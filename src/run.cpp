@@ -195,14 +195,18 @@ int run_dim(MPI_Comm comm, const Scene& scene, const RunOptions& options) {
   FIRN_MPI(MPI_Allreduce(MPI_IN_PLACE, &seconds, 1, MPI_DOUBLE, MPI_MAX, comm));
   double particle_steps = sim.particle_steps();
   FIRN_MPI(MPI_Allreduce(MPI_IN_PLACE, &particle_steps, 1, MPI_DOUBLE, MPI_SUM, comm));
-  // With an open face, the outflow follows (fields appended, so readers of the first four keep
-  // working).
+  // Fields appended, so readers of the first four keep working: with a plastic material how many
+  // particle-steps yielded (the benchmarks' clamp share), then with an open face the outflow.
   char outflow[96] = "";
   if (scene.domain.has_open_face())
     std::snprintf(outflow, sizeof outflow, " particles_out=%llu mass_out=%.17g", t.particles_out, t.mass_out);
+  double yielded = sim.yielded_particle_steps();
+  FIRN_MPI(MPI_Allreduce(MPI_IN_PLACE, &yielded, 1, MPI_DOUBLE, MPI_SUM, comm));
+  char plastic[64] = "";
+  if (sim.particles().state_width > 0) std::snprintf(plastic, sizeof plastic, " yielded_particle_steps=%.0f", yielded);
   if (rank == 0)
-    std::printf("summary: steps=%ld particles=%llu stepping_seconds=%.6f particle_steps_per_second=%.6e%s\n",
-                sim.steps(), t.particles, seconds, seconds > 0 ? particle_steps / seconds : 0.0, outflow);
+    std::printf("summary: steps=%ld particles=%llu stepping_seconds=%.6f particle_steps_per_second=%.6e%s%s\n",
+                sim.steps(), t.particles, seconds, seconds > 0 ? particle_steps / seconds : 0.0, plastic, outflow);
   return 0;
 }
 

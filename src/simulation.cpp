@@ -187,6 +187,7 @@ void Simulation<dim>::step(double dt) {
   step_seconds_ = std::chrono::duration<double>(Clock::now() - t0).count();
   state_.stepping_seconds += step_seconds_;
   state_.particle_steps += double(particles_.size());
+  yielded_particle_steps_ += double(report.yielded);
 }
 
 /// The particles that left the domain through an open face (ascending local indices, none of

@@ -11,7 +11,7 @@ void p2g_explicit(const Particles<dim>& particles, const std::vector<Material<di
   P2GForce force;
   force.scale = dt;
   force.slot = explicit_force_slot(dim, settings.scheme);
-  p2g_terms<dim, P2GTerms::inertia_and_force>(particles, materials, settings.scheme, force, grid, local);
+  p2g_terms<dim, P2GTerms::inertia_and_force>(particles, materials, settings, force, grid, local);
 }
 
 template <int dim>
@@ -22,10 +22,15 @@ G2PReport g2p(const double* local, const Grid<dim>& grid, const std::vector<Mate
   return with_spline(grid.spline(), [&](auto kernel) -> G2PReport {
     using K = decltype(kernel);
     switch (settings.scheme) {
-      case Transfer::mls: return g2p_scheme<dim, K, Transfer::mls>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
-      case Transfer::apic: return g2p_scheme<dim, K, Transfer::apic>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
-      case Transfer::pic: return g2p_scheme<dim, K, Transfer::pic>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
-      case Transfer::flip: return g2p_scheme<dim, K, Transfer::flip>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
+      case Transfer::mls:
+        // Only MLS has a fast path of its own (gather_mls, mls_update_store); the others run
+        // the scalar loops either way.
+        if (settings.reference)
+          return g2p_scheme<dim, K, Transfer::mls, false>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
+        return g2p_scheme<dim, K, Transfer::mls, true>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
+      case Transfer::apic: return g2p_scheme<dim, K, Transfer::apic, false>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
+      case Transfer::pic: return g2p_scheme<dim, K, Transfer::pic, false>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
+      case Transfer::flip: return g2p_scheme<dim, K, Transfer::flip, false>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
     }
     return {};
   });

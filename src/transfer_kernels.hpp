@@ -135,6 +135,15 @@ FIRN_INLINE void store_slots(double* node, const Slots<dim>& s) {
   }
 }
 
+/// Models whose Kirchhoff stress splits into one scalar with a call to libm (kirchhoff_scalar)
+/// and the rest (kirchhoff_from): the fast P2G computes the scalars a block at a time.
+template <class Model, int dim, class = void>
+struct has_split_kirchhoff : std::false_type {};
+template <class Model, int dim>
+struct has_split_kirchhoff<Model, dim,
+                           std::void_t<decltype(std::declval<const Model&>().kirchhoff_scalar(std::declval<const Mat<dim>&>()))>>
+    : std::true_type {};
+
 /// The matrix a force P2G scatters for particle p: the given stress (the implicit update's
 /// P(F) F_n^T or its differential, P2GForce::stress) or the model's Kirchhoff stress at F.
 template <P2GTerms terms, int dim, class Model, class MatF, class MatC>
@@ -161,12 +170,29 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
   const double Dinv = Kernel::inertia_inv * inv_dx * inv_dx;
   const double* Fs = P.F.data();
   double* const target = local + (with_inertia ? 0 : force.slot - 1);
+  // A model's call to libm (has_split_kirchhoff: Neo-Hookean's ln J) is made for a block of
+  // particles before their stencil loops: every SIMD register is caller-saved, and with the
+  // call inside, GCC spilled F (16 stores and loads) around it. Measured: see bench/README.md.
+  constexpr bool split = with_force && has_split_kirchhoff<Model, dim>::value;
+  constexpr std::size_t block = 32;
+  [[maybe_unused]] double scalars[block];
   for (std::size_t p = begin; p < end; ++p) {
-    // The stress first: it may call log/exp, and every SIMD register is caller-saved, so
-    // the stencil weights are computed after it rather than spilled around the call.
+    if constexpr (split) {
+      if ((p - begin) % block == 0 && !force.stress)
+        for (std::size_t q = p; q < std::min(end, p + block); ++q)
+          scalars[q - p] = model.kirchhoff_scalar(Eigen::Map<const Mat<dim>>(&Fs[nm * q]));
+    }
+    // The stress first: it may call log/exp (models without the split), and every SIMD register
+    // is caller-saved, so the stencil weights are computed after it rather than spilled around
+    // the call.
     const Eigen::Map<const Mat<dim>> C(&P.C[nm * p]), F(&Fs[nm * p]);
     Mat<dim> tau;
-    if constexpr (with_force) tau = force_matrix<terms, dim>(model, force, F, C, P.model_state(p), p);
+    if constexpr (split) {
+      tau = force.stress ? force_matrix<terms, dim>(model, force, F, C, P.model_state(p), p)
+                         : model.kirchhoff_from(F, scalars[(p - begin) % block]);
+    } else if constexpr (with_force) {
+      tau = force_matrix<terms, dim>(model, force, F, C, P.model_state(p), p);
+    }
     const double m = P.mass[p], vol = P.volume0[p];
     const Box<dim, Kernel> box(&P.x[dim * p], grid, L);
     // (Built whole, from scalars: lane-by-lane stores read back as a vector stall on store
@@ -203,14 +229,20 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
   }
 }
 
+/// The MLS gather's sums as slot values: the momentum part of `v` is sum w v_i, that of b[j]
+/// column j of B = sum w v_i (a - fx)^T (the mass part is the weighted node mass, unused).
+template <int dim>
+struct MlsSums {
+  Slots<dim> v, b[3];
+};
+
 /// Gather for MLS: v = sum w v_i and B = sum w v_i (a - fx)^T.
 template <int dim, class Kernel>
-FIRN_INLINE void gather_mls(const Box<dim, Kernel>& box, const LocalLayout<dim>& L, const double* local,
-                            Vec<dim>& v, Mat<dim>& B) {
+FIRN_INLINE MlsSums<dim> gather_mls(const Box<dim, Kernel>& box, const LocalLayout<dim>& L, const double* local) {
   constexpr int n = Kernel::support;
   double wd0[n];
   for (int a = 0; a < n; ++a) wd0[a] = box.w[0][a] * box.d[0][a];
-  Slots<dim> sum = {}, bx = {}, by = {}, bz = {};
+  MlsSums<dim> g = {};
   for (int c = 0; c < Box<dim, Kernel>::nz; ++c)
     for (int b = 0; b < n; ++b) {
       const double wbc = box.w[1][b] * box.w[2][c];
@@ -224,33 +256,58 @@ FIRN_INLINE void gather_mls(const Box<dim, Kernel>& box, const LocalLayout<dim>&
         rx += wd0[a] * node;
       }
       const Slots<dim> ws = wbc * rs;
-      sum += ws;
-      bx += wbc * rx;
-      by += box.d[1][b] * ws;
-      bz += box.d[2][c] * ws;
+      g.v += ws;
+      g.b[0] += wbc * rx;
+      g.b[1] += box.d[1][b] * ws;
+      g.b[2] += box.d[2][c] * ws;
     }
-  for (int i = 0; i < dim; ++i) {
-    v[i] = momentum<dim>(sum, i);
-    B(i, 0) = momentum<dim>(bx, i);
-    B(i, 1) = momentum<dim>(by, i);
-    if constexpr (dim == 3) B(i, 2) = momentum<dim>(bz, i);
-  }
+  return g;
 }
 
-/// PIC / APIC / FLIP P2G of `terms`. Node momentum: w (m v + A (a - fx)) with the APIC affine
-/// term A (zero for PIC and FLIP); force: f_i = -vol tau grad w_i, written as scale f_i at
+/// 3-D MLS: C_new = s B (s = D^-1 dx) and F_new = (I + dt C_new) F, one column at a time in
+/// SIMD slots (lanes 1..3; lane 0 carries the gathered mass and is never stored), written to
+/// the particle's C and F (column-major, 9 doubles each). The scalar loops of the reference
+/// path store 18 doubles one by one, and GCC shuffled their Eigen 3x3 values through the
+/// stack. Columns 1 and 2 are stored whole from one double before them (their lane 0 lands on
+/// the previous column's last entry), column 2 first, so that every such lane is overwritten
+/// by the right value; column 0 has no double of its own before it: stored lane by lane.
+FIRN_INLINE void mls_update_store(const MlsSums<3>& g, double s, double dt, double* C, double* F) {
+  const Lanes4 c0 = s * g.b[0], c1 = s * g.b[1], c2 = s * g.b[2];
+  const Lanes4 d0 = dt * c0, d1 = dt * c1, d2 = dt * c2;
+  Lanes4 f1, f2;
+  std::memcpy(&f1, F + 2, sizeof f1);
+  std::memcpy(&f2, F + 5, sizeof f2);
+  const Lanes4 f0 = {0, F[0], F[1], F[2]};
+  // F_new(:, j) = F(:, j) + sum_k dt C_new(:, k) F(k, j)
+  const Lanes4 n0 = f0 + (d0 * F[0] + d1 * F[1] + d2 * F[2]);
+  const Lanes4 n1 = f1 + (d0 * F[3] + d1 * F[4] + d2 * F[5]);
+  const Lanes4 n2 = f2 + (d0 * F[6] + d1 * F[7] + d2 * F[8]);
+  std::memcpy(F + 5, &n2, sizeof n2);
+  std::memcpy(F + 2, &n1, sizeof n1);
+  for (int i = 0; i < 3; ++i) F[i] = n0[1 + i];
+  std::memcpy(C + 5, &c2, sizeof c2);
+  std::memcpy(C + 2, &c1, sizeof c1);
+  for (int i = 0; i < 3; ++i) C[i] = c0[1 + i];
+}
+
+/// PIC / APIC / FLIP P2G of `terms`, and MLS's scalar reference (p2g_mls is its fast path).
+/// Node momentum: w (m v + A (a - fx)) with the affine term A = m C dx (APIC, MLS; zero for
+/// PIC and FLIP); force: f_i = -vol tau q_i with the scheme's weight gradient q_i
+/// (for_each_gradient_weight: grad w_i, or MLS's D^-1 w_i (x_i - x_p)), written as scale f_i at
 /// force.slot (the explicit step: scale = dt, and into the momentum (slot 1) unless FLIP, which
 /// keeps it apart: it needs the grid velocity before and after the update).
 template <int dim, class Kernel, Transfer scheme, P2GTerms terms, class Model>
 void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const Model& model, const P2GForce& force,
              const Grid<dim>& grid, double* local) {
-  static_assert(scheme != Transfer::mls, "MLS has its own kernel, p2g_mls");
   constexpr int nm = dim * dim;
-  constexpr bool affine = scheme == Transfer::apic;
+  constexpr bool mls = scheme == Transfer::mls;
+  constexpr bool affine = scheme == Transfer::apic || mls;
   constexpr bool inertia_term = terms != P2GTerms::force, with_force = terms != P2GTerms::inertia;
   const bool into_momentum = inertia_term && with_force && force.slot == 1;  // one sum per node value
   const LocalLayout<dim> L(grid);
   const double dx = grid.dx(), inv_dx = grid.inv_dx();
+  // grad w is in grid units (divide by dx); MLS's D^-1 (x_i - x_p) is D^-1 dx (a - fx).
+  const double gradient_scale = mls ? Kernel::inertia_inv * inv_dx : inv_dx;
   const double* Fs = P.F.data();
   for (std::size_t p = begin; p < end; ++p) {
     const Box<dim, Kernel> box(&P.x[dim * p], grid, L);
@@ -261,8 +318,8 @@ void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
     if constexpr (with_force) tau = force_matrix<terms, dim>(model, force, F, C, P.model_state(p), p);
 
     Mat<dim> A = Mat<dim>::Zero();
-    if constexpr (scheme == Transfer::apic) A = m * C * dx;
-    const Mat<dim> G = (-force.scale * vol * inv_dx) * tau;  // grad w is in grid units: divide by dx
+    if constexpr (affine) A = m * C * dx;
+    const Mat<dim> G = (-force.scale * vol * gradient_scale) * tau;
     double q[dim], Ad[dim][3] = {}, Gd[dim][3] = {};
     for (int i = 0; i < dim; ++i) {
       q[i] = m * v[i];
@@ -278,8 +335,9 @@ void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
           double* node = row + a * L.stride[0];
           const double wt = box.w[0][a] * wbc;
           if constexpr (inertia_term) node[0] += wt * m;
-          const double grad[3] = {box.dw[0][a] * wbc, box.w[0][a] * box.dw[1][b] * box.w[2][c],
-                                  box.w[0][a] * box.w[1][b] * box.dw[2][c]};
+          const double grad[3] = {mls ? wt * box.d[0][a] : box.dw[0][a] * wbc,
+                                  mls ? wt * box.d[1][b] : box.w[0][a] * box.dw[1][b] * box.w[2][c],
+                                  mls ? wt * box.d[2][c] : box.w[0][a] * box.w[1][b] * box.dw[2][c]};
           for (int i = 0; i < dim; ++i) {
             double mom = inertia_term ? wt * (qbc[i] + (affine ? Ad[i][0] * box.d[0][a] : 0.0)) : 0.0;
             double f = 0;
@@ -297,11 +355,16 @@ void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
   }
 }
 
-template <int dim, class Kernel, Transfer scheme, class Model>
+/// G2P of particles [begin, end). `fast`: MLS's SIMD gather (gather_mls) and, in 3-D, its
+/// SIMD F update and stores (mls_update_store); otherwise (every other scheme, and MLS's
+/// reference) the scalar loops, one node and one component at a time.
+template <int dim, class Kernel, Transfer scheme, bool fast, class Model>
 void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, double dt, double flip_blend,
              const Vec<dim>& lower, const Vec<dim>& upper, unsigned open_faces, Particles<dim>& P, std::size_t begin,
              std::size_t end, G2PReport& report) {
+  static_assert(!fast || scheme == Transfer::mls, "only MLS has a fast G2P");
   constexpr int nm = dim * dim;
+  constexpr bool simd_update = fast && dim == 3;  // C and F computed and stored by mls_update_store
   const LocalLayout<dim> L(grid);
   const double dx = grid.dx(), inv_dx = grid.inv_dx();
   const double Dinv = Kernel::inertia_inv * inv_dx * inv_dx;
@@ -321,10 +384,19 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
     const Box<dim, Kernel> box(x.data(), grid, L);
     Vec<dim> v_grid, v_old = Vec<dim>::Zero();
     Mat<dim> B = Mat<dim>::Zero(), grad_v = Mat<dim>::Zero();
-    if constexpr (scheme == Transfer::mls) {
-      gather_mls<dim, Kernel>(box, L, local, v_grid, B);
+    [[maybe_unused]] MlsSums<dim> sums;
+    if constexpr (fast) {
+      sums = gather_mls<dim, Kernel>(box, L, local);
+      for (int i = 0; i < dim; ++i) {
+        v_grid[i] = momentum<dim>(sums.v, i);
+        if constexpr (!simd_update)
+          for (int j = 0; j < dim; ++j) B(i, j) = momentum<dim>(sums.b[j], i);
+      }
     } else {
-      // v = sum w v_i, B = sum w v_i (a - fx)^T, grad v = sum v_i grad w^T, FLIP: old velocity.
+      // v = sum w v_i, B = sum w v_i (a - fx)^T (APIC, MLS), grad v = sum v_i grad w^T (all but
+      // MLS, whose velocity gradient is its affine matrix), FLIP: old velocity.
+      constexpr bool with_B = scheme == Transfer::apic || scheme == Transfer::mls;
+      constexpr bool with_grad = scheme != Transfer::mls;
       double vg[dim] = {}, vo[dim] = {}, Bs[dim][dim] = {}, Gs[dim][dim] = {};
       for (int c = 0; c < box.nz; ++c)
         for (int b = 0; b < box.n; ++b) {
@@ -341,8 +413,8 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
               vg[i] += wv;
               if constexpr (scheme == Transfer::flip) vo[i] += wt * node[1 + dim + i];
               for (int j = 0; j < dim; ++j) {
-                if constexpr (scheme == Transfer::apic) Bs[i][j] += wv * off[j];
-                Gs[i][j] += node[1 + i] * grad[j];
+                if constexpr (with_B) Bs[i][j] += wv * off[j];
+                if constexpr (with_grad) Gs[i][j] += node[1 + i] * grad[j];
               }
             }
           }
@@ -356,27 +428,39 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
     // Work on local copies and store each field once: the particle arrays may alias as far as
     // the compiler knows, which would otherwise force a reload after every store.
     // (Element loops: GCC called Eigen's scalar * 3x3 assignment out of line.)
-    Mat<dim> C_new;
-    if constexpr (scheme == Transfer::mls || scheme == Transfer::apic)
-      for (int k = 0; k < nm; ++k) C_new.data()[k] = (Dinv * dx) * B.data()[k];
-    if constexpr (scheme == Transfer::mls) {
-      grad_v = C_new;  // MLS uses the affine matrix as the velocity gradient (Hu et al. 2018)
+    Mat<dim> C_new, F_new;
+    if constexpr (simd_update) {
+      mls_update_store(sums, Dinv * dx, dt, &P.C[nm * p], &P.F[nm * p]);
+      F_new = Eigen::Map<const Mat<dim>>(&P.F[nm * p]);  // for the return mapping and the checks
     } else {
-      grad_v *= inv_dx;
-      if constexpr (scheme != Transfer::apic) C_new = grad_v;  // kept for viscosity, not transferred
+      if constexpr (scheme == Transfer::mls || scheme == Transfer::apic)
+        for (int k = 0; k < nm; ++k) C_new.data()[k] = (Dinv * dx) * B.data()[k];
+      if constexpr (scheme == Transfer::mls) {
+        grad_v = C_new;  // MLS uses the affine matrix as the velocity gradient (Hu et al. 2018)
+      } else {
+        grad_v *= inv_dx;
+        if constexpr (scheme != Transfer::apic) C_new = grad_v;  // kept for viscosity, not transferred
+      }
+      // F <- (I + dt grad v) F, written out: Eigen's generic 3x3 product on Maps costs twice as much.
+      const double* Fo = &P.F[nm * p];
+      for (int j = 0; j < dim; ++j)
+        for (int i = 0; i < dim; ++i) {
+          double sum = 0;
+          for (int k = 0; k < dim; ++k) sum += grad_v(i, k) * Fo[k + j * dim];
+          F_new(i, j) = Fo[i + j * dim] + dt * sum;
+        }
     }
     Vec<dim> v_new = v_grid;
     if constexpr (scheme == Transfer::flip) v_new = flip_blend * (Vec<dim>(v) + v_grid - v_old) + (1 - flip_blend) * v_grid;
-    // F <- (I + dt grad v) F, written out: Eigen's generic 3x3 product on Maps costs twice as much.
-    Mat<dim> F_new;
-    const double* Fo = &P.F[nm * p];
-    for (int j = 0; j < dim; ++j)
-      for (int i = 0; i < dim; ++i) {
-        double sum = 0;
-        for (int k = 0; k < dim; ++k) sum += grad_v(i, k) * Fo[k + j * dim];
-        F_new(i, j) = Fo[i + j * dim] + dt * sum;
-      }
-    project(model, F_new, P.model_state(p), dt);
+    if constexpr (detail::has_state<Model>::value) {
+      // A return mapping that yields changes the plastic state (its first slot): counted.
+      const StateOut state = P.model_state(p);
+      const double plastic = state[0];
+      project(model, F_new, state, dt);
+      report.yielded += state[0] != plastic;
+    } else {
+      project(model, F_new, P.model_state(p), dt);
+    }
     const Vec<dim> x_new = (Vec<dim>(x) + dt * v_grid).cwiseMax(clamp_lower).cwiseMin(clamp_upper);
 
     const double speed2 = v_new.squaredNorm();
@@ -405,9 +489,13 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
       P.x[dim * p + i] = x_new[i];
       P.v[dim * p + i] = v_new[i];
     }
-    for (int k = 0; k < nm; ++k) {
-      P.C[nm * p + k] = C_new.data()[k];
-      P.F[nm * p + k] = F_new.data()[k];
+    if constexpr (!simd_update) {
+      for (int k = 0; k < nm; ++k) {
+        P.C[nm * p + k] = C_new.data()[k];
+        P.F[nm * p + k] = F_new.data()[k];
+      }
+    } else if constexpr (detail::has_project<Model, dim>::value || detail::has_timed_project<Model, dim>::value) {
+      for (int k = 0; k < nm; ++k) P.F[nm * p + k] = F_new.data()[k];  // the return mapping's F
     }
   }
   report.max_speed = std::sqrt(max_speed2);
@@ -441,11 +529,12 @@ FIRN_INLINE void for_each_gradient_weight(const Box<dim, Kernel>& box, const Loc
       }
 }
 
-template <int dim, class Kernel, Transfer scheme, P2GTerms terms>
+/// `fast`: MLS's SIMD kernel p2g_mls, else the scalar loops of p2g_run (the reference).
+template <int dim, class Kernel, Transfer scheme, P2GTerms terms, bool fast>
 void p2g_scheme(const Particles<dim>& P, const std::vector<Material<dim>>& materials, const P2GForce& force,
                 const Grid<dim>& grid, double* local) {
   for_each_material_run(P, materials, [&](std::size_t b, std::size_t e, const auto& model) {
-    if constexpr (scheme == Transfer::mls)
+    if constexpr (scheme == Transfer::mls && fast)
       p2g_mls<dim, Kernel, terms>(P, b, e, model, force, grid, local);
     else
       p2g_run<dim, Kernel, scheme, terms>(P, b, e, model, force, grid, local);
@@ -453,26 +542,28 @@ void p2g_scheme(const Particles<dim>& P, const std::vector<Material<dim>>& mater
 }
 
 template <int dim, P2GTerms terms>
-void p2g_terms(const Particles<dim>& P, const std::vector<Material<dim>>& materials, Transfer scheme,
+void p2g_terms(const Particles<dim>& P, const std::vector<Material<dim>>& materials, const TransferSettings& settings,
                const P2GForce& force, const Grid<dim>& grid, double* local) {
   with_spline(grid.spline(), [&](auto kernel) {
     using K = decltype(kernel);
-    switch (scheme) {
-      case Transfer::mls: return p2g_scheme<dim, K, Transfer::mls, terms>(P, materials, force, grid, local);
-      case Transfer::apic: return p2g_scheme<dim, K, Transfer::apic, terms>(P, materials, force, grid, local);
-      case Transfer::pic: return p2g_scheme<dim, K, Transfer::pic, terms>(P, materials, force, grid, local);
-      case Transfer::flip: return p2g_scheme<dim, K, Transfer::flip, terms>(P, materials, force, grid, local);
+    switch (settings.scheme) {
+      case Transfer::mls:
+        if (settings.reference) return p2g_scheme<dim, K, Transfer::mls, terms, false>(P, materials, force, grid, local);
+        return p2g_scheme<dim, K, Transfer::mls, terms, true>(P, materials, force, grid, local);
+      case Transfer::apic: return p2g_scheme<dim, K, Transfer::apic, terms, false>(P, materials, force, grid, local);
+      case Transfer::pic: return p2g_scheme<dim, K, Transfer::pic, terms, false>(P, materials, force, grid, local);
+      case Transfer::flip: return p2g_scheme<dim, K, Transfer::flip, terms, false>(P, materials, force, grid, local);
     }
   });
 }
 
-template <int dim, class Kernel, Transfer scheme>
+template <int dim, class Kernel, Transfer scheme, bool fast>
 G2PReport g2p_scheme(const double* local, const Grid<dim>& grid, const std::vector<Material<dim>>& materials,
                      double dt, double blend, const Vec<dim>& lower, const Vec<dim>& upper, unsigned open_faces,
                      Particles<dim>& P) {
   G2PReport report;
   for_each_material_run(P, materials, [&](std::size_t b, std::size_t e, const auto& model) {
-    g2p_run<dim, Kernel, scheme>(local, grid, model, dt, blend, lower, upper, open_faces, P, b, e, report);
+    g2p_run<dim, Kernel, scheme, fast>(local, grid, model, dt, blend, lower, upper, open_faces, P, b, e, report);
   });
   return report;
 }

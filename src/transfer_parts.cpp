@@ -8,13 +8,13 @@ namespace firn {
 template <int dim>
 void p2g_inertia(const Particles<dim>& particles, const std::vector<Material<dim>>& materials,
                  const TransferSettings& settings, const Grid<dim>& grid, double* local) {
-  p2g_terms<dim, P2GTerms::inertia>(particles, materials, settings.scheme, P2GForce{}, grid, local);
+  p2g_terms<dim, P2GTerms::inertia>(particles, materials, settings, P2GForce{}, grid, local);
 }
 
 template <int dim>
 void p2g_force(const Particles<dim>& particles, const std::vector<Material<dim>>& materials,
                const TransferSettings& settings, const P2GForce& force, const Grid<dim>& grid, double* local) {
-  p2g_terms<dim, P2GTerms::force>(particles, materials, settings.scheme, force, grid, local);
+  p2g_terms<dim, P2GTerms::force>(particles, materials, settings, force, grid, local);
 }
 
 #define FIRN_INSTANTIATE(dim)                                                                              \

@@ -185,6 +185,116 @@ TEST(P2G, CubicConservesMassAndMomentum3D) {
   for (Transfer s : {Transfer::mls, Transfer::apic}) expect_p2g_conserves<3>(moving_3d, s, cubic);
 }
 
+// The transfers' fast paths (MLS's SIMD P2G and G2P) against the scalar reference loops
+// (TransferSettings::reference), on every scheme and both kernels: the same grid arrays and the
+// same particles to round-off. For the schemes without a fast path of their own both run the
+// same loops (the comparison then guards the dispatch).
+template <int dim>
+double largest_relative_difference(const double* a, const double* b, std::size_t n) {
+  double diff = 0, scale = 0;
+  for (std::size_t k = 0; k < n; ++k) {
+    diff = std::max(diff, std::abs(a[k] - b[k]));
+    scale = std::max(scale, std::abs(b[k]));
+  }
+  return scale > 0 ? diff / scale : diff;
+}
+
+template <int dim>
+void expect_fast_path_matches_reference(const std::string& toml, Transfer scheme, std::vector<std::string> overrides) {
+  overrides.push_back(std::string("physics.transfer=\"") + to_string(scheme) + "\"");
+  const Scene scene = test::scene_from(toml, overrides);
+  Simulation<dim> sim(PETSC_COMM_WORLD, scene);
+  for (int s = 0; s < 5; ++s) sim.step(sim.stable_dt());  // nonzero C, F: affine and stress terms active
+  auto& grid = sim.grid();
+  const Particles<dim>& P = sim.particles();
+  const TransferSettings fast{scheme, 0.95, false}, reference{scheme, 0.95, true};
+  const double dt = 1e-3, tol = 1e-12;
+  const std::size_t n = std::size_t(grid.ghosted().count()) * grid.dof();
+  ASSERT_GT(test::allsum(double(P.size())), 0.0) << "no particles: the test would compare nothing";
+
+  // P2G: the explicit step's fused kernel, and the inertia and force terms alone.
+  double* local = grid.begin_p2g();
+  std::vector<double> fast_grid[3];
+  for (int pass = 0; pass < 2; ++pass) {
+    const TransferSettings& settings = pass == 0 ? fast : reference;
+    P2GForce force;
+    force.scale = dt;
+    std::vector<double> results[3];
+    std::fill(local, local + n, 0.0);
+    p2g_explicit<dim>(P, sim.materials(), settings, dt, grid, local);
+    results[0].assign(local, local + n);
+    std::fill(local, local + n, 0.0);
+    p2g_inertia<dim>(P, sim.materials(), settings, grid, local);
+    results[1].assign(local, local + n);
+    std::fill(local, local + n, 0.0);
+    p2g_force<dim>(P, sim.materials(), settings, force, grid, local);
+    results[2].assign(local, local + n);
+    if (pass == 0) {
+      for (int k = 0; k < 3; ++k) fast_grid[k] = results[k];
+    } else {
+      const char* names[3] = {"p2g_explicit", "p2g_inertia", "p2g_force"};
+      for (int k = 0; k < 3; ++k)
+        EXPECT_LE(largest_relative_difference<dim>(fast_grid[k].data(), results[k].data(), n), tol) << names[k];
+    }
+  }
+  // Something to gather: the explicit P2G's grid (momenta: G2P is linear in the node values).
+  std::copy(fast_grid[0].begin(), fast_grid[0].end(), local);
+  grid.scatter_add();
+  const double* gathered = grid.gather();
+
+  // G2P on two copies of the particles.
+  firn::Vec<dim> lower, upper;
+  for (int d = 0; d < dim; ++d) lower[d] = scene.domain.lower[d], upper[d] = scene.domain.upper[d];
+  Particles<dim> a = P, b = P;
+  const G2PReport ra = g2p<dim>(gathered, grid, sim.materials(), fast, dt, lower, upper, a);
+  const G2PReport rb = g2p<dim>(gathered, grid, sim.materials(), reference, dt, lower, upper, b);
+  grid.end_g2p();
+  EXPECT_EQ(ra.left_owned, rb.left_owned);
+  EXPECT_EQ(ra.bad_particle, rb.bad_particle);
+  EXPECT_EQ(ra.yielded, rb.yielded);
+  EXPECT_NEAR(ra.max_speed, rb.max_speed, tol * rb.max_speed);
+  EXPECT_LE(largest_relative_difference<dim>(a.x.data(), b.x.data(), a.x.size()), tol) << "x";
+  EXPECT_LE(largest_relative_difference<dim>(a.v.data(), b.v.data(), a.v.size()), tol) << "v";
+  EXPECT_LE(largest_relative_difference<dim>(a.C.data(), b.C.data(), a.C.size()), tol) << "C";
+  EXPECT_LE(largest_relative_difference<dim>(a.F.data(), b.F.data(), a.F.size()), tol) << "F";
+  EXPECT_LE(largest_relative_difference<dim>(a.state.data(), b.state.data(), a.state.size()), tol) << "state";
+  // The step did something: F changed (on some rank).
+  EXPECT_GT(test::allsum(largest_relative_difference<dim>(a.F.data(), P.F.data(), a.F.size())), 0.0);
+}
+
+const Transfer all_schemes[] = {Transfer::mls, Transfer::apic, Transfer::pic, Transfer::flip};
+
+TEST(FastPath, MatchesReference2D) {
+  for (Transfer s : all_schemes) {
+    SCOPED_TRACE(to_string(s));
+    expect_fast_path_matches_reference<2>(moving_2d, s, {});
+  }
+}
+TEST(FastPath, MatchesReference3D) {
+  for (Transfer s : all_schemes) {
+    SCOPED_TRACE(to_string(s));
+    expect_fast_path_matches_reference<3>(moving_3d, s, {});
+  }
+}
+TEST(FastPath, CubicMatchesReference2D) {
+  for (Transfer s : all_schemes) {
+    SCOPED_TRACE(to_string(s));
+    expect_fast_path_matches_reference<2>(moving_2d, s, cubic);
+  }
+}
+TEST(FastPath, CubicMatchesReference3D) {
+  for (Transfer s : all_schemes) {
+    SCOPED_TRACE(to_string(s));
+    expect_fast_path_matches_reference<3>(moving_3d, s, cubic);
+  }
+}
+// A plastic model: the return mapping runs on the fast path's F (stored again after it).
+TEST(FastPath, SnowMatchesReference3D) {
+  expect_fast_path_matches_reference<3>(moving_3d, Transfer::mls,
+                                        {"materials.jelly.model=\"snow\"", "materials.jelly.critical_compression=0.001",
+                                         "materials.jelly.critical_stretch=0.001"});
+}
+
 template <int dim>
 void expect_migration_conserves(const std::string& toml, int steps, const std::vector<std::string>& overrides = {}) {
   Simulation<dim> sim(PETSC_COMM_WORLD, test::scene_from(toml, overrides));

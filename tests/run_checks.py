@@ -31,7 +31,7 @@ import firn_frames  # noqa: E402
 import firn_run  # noqa: E402
 
 SUMMARY = re.compile(r"^summary: steps=(\d+) particles=(\d+) stepping_seconds=([0-9.eE+-]+) "
-                     r"particle_steps_per_second=([0-9.eE+-]+)$", re.M)
+                     r"particle_steps_per_second=([0-9.eE+-]+)(?: \S+=\S+)*$", re.M)
 
 
 def run(args, ranks, extra, cwd):

@@ -136,15 +136,20 @@ inline SVD<3> svd3_unscaled(const Mat<3>& F) {
   Vec<3> b[3] = {F.col(0), F.col(1), F.col(2)};
   Vec<3> v[3] = {Vec<3>::UnitX(), Vec<3>::UnitY(), Vec<3>::UnitZ()};
   // One rotation of columns (p, q). The squared norms n[] are updated in closed form
-  // (|b_p'|^2 = a - t g, |b_q'|^2 = b + t g) and refreshed every sweep. Angle with one square
-  // root and one division: t = 2 g / (d + sign(d) sqrt(d^2 + 4 g^2)), d = b - a (the smaller
-  // root of t^2 + (d / g) t - 1 = 0, |t| <= 1), then c = 1 / sqrt(1 + t^2).
-  auto rotate = [&](int p, int q, double* n) {
+  // (|b_p'|^2 = a - t g, |b_q'|^2 = b + t g) and refreshed every sweep. The angle:
+  // t = 2 g / (d + sign(d) r), d = b - a, r = sqrt(d^2 + 4 g^2) (the smaller root of
+  // t^2 + (d / g) t - 1 = 0, |t| <= 1), and c = 1 / sqrt(1 + t^2). The rotations of a sweep
+  // depend on each other, so the SVD is latency-bound: with u = |d| + r, 1 + t^2 = 2 r / u and
+  // c = sqrt(2 r u) / (2 r), so t and 1 / (2 r) are computed beside the second square root
+  // instead of a division after it (measured: 1.2x). Inlined (always_inline: GCC kept the
+  // lambda out of line, and b[], v[] in memory): another 1.2x.
+  auto rotate = [&](int p, int q, double* n) __attribute__((always_inline)) {
     const double a = n[p], bb = n[q], g = b[p].dot(b[q]);
     if (!(g * g > tol * tol * (a * bb))) return false;  // orthogonal already (or zero)
     const double d = bb - a;
-    const double t = 2 * g / (d + std::copysign(std::sqrt(d * d + 4 * g * g), d));
-    const double c = 1 / std::sqrt(1 + t * t), sn = c * t;
+    const double r = std::sqrt(d * d + 4 * g * g), u = std::abs(d) + r;
+    const double t = std::copysign(1.0, d) * (2 * g) / u;
+    const double c = std::sqrt(2 * r * u) * (0.5 / r), sn = c * t;
     const Vec<3> bp = b[p], vp = v[p];
     b[p] = c * bp - sn * b[q];
     b[q] = sn * bp + c * b[q];

@@ -86,6 +86,9 @@ class Simulation {
   long steps() const { return state_.step; }
   double stepping_seconds() const { return state_.stepping_seconds; }
   double particle_steps() const { return state_.particle_steps; }
+  /// This rank's particle-steps whose return mapping yielded (G2PReport::yielded), since this
+  /// Simulation was made (a measurement of the run, not state: a restart counts afresh).
+  double yielded_particle_steps() const { return yielded_particle_steps_; }
 
  private:
   /// domain.rebalance_interval: if the particle counts per rank have drifted apart, a new split
@@ -127,6 +130,7 @@ class Simulation {
   double checkpoint_seconds_ = 0;    // how long the last checkpoint write took
   double frame_seconds_ = 0;         // how long the last frame write took
   double step_seconds_ = 0;          // how long the last step took
+  double yielded_particle_steps_ = 0;
 };
 
 }  // namespace firn

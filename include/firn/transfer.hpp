@@ -28,15 +28,21 @@ inline int grid_dof(int dim, Transfer scheme) { return scheme == Transfer::flip 
 struct TransferSettings {
   Transfer scheme = Transfer::mls;
   double flip_blend = 0.95;
+  /// Run the plain scalar loops (one node, one component at a time) instead of the SIMD fast
+  /// paths: the reference the tests compare the fast paths against (the same results to
+  /// round-off). Slower; the solver never sets it.
+  bool reference = false;
 };
 
 /// What G2P saw: the fastest particle, the first unhealthy one (a blown-up step), the
 /// particles that moved out of this rank's nodes (to migrate; ascending local indices), and
 /// those that left the domain through an open face (to remove; ascending, none of them in
-/// left_owned).
+/// left_owned); and how many particles' return mapping yielded (changed their plastic state:
+/// snow's clamp, Drucker-Prager's return to the cone), for the benchmarks' clamp share.
 struct G2PReport {
   static constexpr std::size_t none = std::numeric_limits<std::size_t>::max();
   double max_speed = 0;
+  std::size_t yielded = 0;
   std::size_t bad_particle = none;  // local index
   const char* problem = nullptr;    // what was wrong with it
   std::vector<std::size_t> left_owned;

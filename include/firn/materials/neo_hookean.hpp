@@ -25,7 +25,15 @@ struct NeoHookean {
   }
 
   Mat<dim> kirchhoff(const Mat<dim>& F, const Mat<dim>& /*grad_v*/, StateIn /*state*/) const {
-    const double diagonal = lambda * std::log(F.determinant()) - mu;  // the call first: less to keep live across it
+    return kirchhoff_from(F, kirchhoff_scalar(F));
+  }
+  /// kirchhoff() in two parts, the call to log apart: the explicit P2G computes ln J for a
+  /// block of particles before their stencil loops (transfer_kernels.hpp, p2g_mls), because a
+  /// call inside the loop makes GCC spill every live SIMD register around it. The same
+  /// arithmetic as one kirchhoff() call.
+  double kirchhoff_scalar(const Mat<dim>& F) const { return std::log(F.determinant()); }
+  Mat<dim> kirchhoff_from(const Mat<dim>& F, double logJ) const {
+    const double diagonal = lambda * logJ - mu;
     Mat<dim> tau = mu * (F * F.transpose());
     tau.diagonal().array() += diagonal;
     return tau;
