@@ -441,7 +441,7 @@ def main():
 
     results, failures = run_interleaved(configs, args.repeats, args.wait_idle, describe)
 
-    ref, f1, f2, base, gbase = (results[k] for k in ("refmpm", "firn-1", "firn-2", "baseline", "gridbase"))
+    ref, f1, f2, base, gbase = (results.get(k, []) for k in ("refmpm", "firn-1", "firn-2", "baseline", "gridbase"))
     fnh = results.get("firn-nh", [])
     fcubic = results.get("firn-cubic", [])
     ftransfer = {t: results.get("firn-" + t, []) for t in extra_transfers}
@@ -492,7 +492,8 @@ def main():
         log("%-34s %14.4e  [%.4e .. %.4e]" % ("firn-nh particle-steps/s", med(fnh, "ps"), lo, hi))
         log("%-34s %14.3f  (best of %d each; medians: %.3f; issue #3 budget <= 1.2)" % (
             "cost %s / neo-hookean (firn-1)" % args.model, nh_cost, len(f1), med(fnh, "ps") / med(f1, "ps")))
-    log("%-34s %14.3f  target >= 1.7: %s" % ("ratio firn-2 / firn-1", r2, verdict("firn2_over_firn1", r2)))
+    log("%-34s %14.3f  target >= %g: %s" % ("ratio firn-2 / firn-1", r2, TARGETS["firn2_over_firn1"][1],
+                                            verdict("firn2_over_firn1", r2)))
     for t, rows in ftransfer.items():
         if rows and ref:
             lo, hi = spread(rows, "ps")
@@ -509,26 +510,27 @@ def main():
         log("%-34s %14.4e  [%.4e .. %.4e]" % ("firn-cubic particle-steps/s", med(fcubic, "ps"), lo, hi))
         log("%-34s %14.3f  (cost of the cubic kernel per particle-step: 64/27 = 2.37 nodes)" % (
             "ratio firn-1 quadratic / cubic", f1_ps / med(fcubic, "ps")))
-    log("%-34s %14.0f" % ("peak RSS firn-1 (kB)", f1_rss))
-    log("%-34s %14.0f  (max over ranks; sum of ranks %.0f kB)" % ("peak RSS firn-2 per rank (kB)", med(f2, "rss_kB"),
-                                                                  med(f2, "rss_sum_kB")))
-    log("%-34s %14.0f  (firn-1, 8^3 cells, %d particles)" % ("baseline RSS (kB)", base_rss,
-                                                             base[0]["particles"] if base else 0))
-    log("%-34s %14.0f  (refmpm, for comparison: %.0f bytes/particle)" % ("peak RSS refmpm (kB)", med(ref, "rss_kB"),
-                                                                         ref_bpp))
-    log("%-34s %14.1f  target <= 300: %s" % ("bytes/particle A (total)", bpp_total,
-                                             verdict("bytes_per_particle", bpp_total)))
-    log("%-34s %14.1f  target <= 300: %s" % ("bytes/particle B (above baseline)", bpp_above,
-                                             verdict("bytes_per_particle", bpp_above)))
-    log("%-34s %14.1f  target <= 300: %s" % ("bytes/particle C (particles only)", bpp_particles,
-                                             verdict("bytes_per_particle", bpp_particles)))
-    log("  A = peak RSS of firn on 1 rank / particles (everything: libraries, grid, particles)")
-    log("  B = (peak RSS - baseline RSS) / particles, baseline = firn on 1 rank on an 8^3-cell grid with")
-    log("      %d particles (the MPI+PETSc+HDF5 footprint); B still includes the %d^3 grid" %
-        (base[0]["particles"] if base else 0, args.grid))
-    log("  C = (peak RSS - RSS of the same %d^3 grid with %d particles) / particles: the particles' own" %
-        (args.grid, gbase[0]["particles"] if gbase else 0))
-    log("      peak memory (state, sort and migration buffers), independent of the domain size")
+    if not compaction:  # the memory figures (not measured in the compaction runs)
+        log("%-34s %14.0f" % ("peak RSS firn-1 (kB)", f1_rss))
+        log("%-34s %14.0f  (max over ranks; sum of ranks %.0f kB)" % ("peak RSS firn-2 per rank (kB)", med(f2, "rss_kB"),
+                                                                      med(f2, "rss_sum_kB")))
+        log("%-34s %14.0f  (firn-1, 8^3 cells, %d particles)" % ("baseline RSS (kB)", base_rss,
+                                                                 base[0]["particles"] if base else 0))
+        log("%-34s %14.0f  (refmpm, for comparison: %.0f bytes/particle)" % ("peak RSS refmpm (kB)", med(ref, "rss_kB"),
+                                                                             ref_bpp))
+        log("%-34s %14.1f  target <= 300: %s" % ("bytes/particle A (total)", bpp_total,
+                                                 verdict("bytes_per_particle", bpp_total)))
+        log("%-34s %14.1f  target <= 300: %s" % ("bytes/particle B (above baseline)", bpp_above,
+                                                 verdict("bytes_per_particle", bpp_above)))
+        log("%-34s %14.1f  target <= 300: %s" % ("bytes/particle C (particles only)", bpp_particles,
+                                                 verdict("bytes_per_particle", bpp_particles)))
+        log("  A = peak RSS of firn on 1 rank / particles (everything: libraries, grid, particles)")
+        log("  B = (peak RSS - baseline RSS) / particles, baseline = firn on 1 rank on an 8^3-cell grid with")
+        log("      %d particles (the MPI+PETSc+HDF5 footprint); B still includes the %d^3 grid" %
+            (base[0]["particles"] if base else 0, args.grid))
+        log("  C = (peak RSS - RSS of the same %d^3 grid with %d particles) / particles: the particles' own" %
+            (args.grid, gbase[0]["particles"] if gbase else 0))
+        log("      peak memory (state, sort and migration buffers), independent of the domain size")
     # CPU share = CPU s / wall s of a process (1.0: it had a core to itself). refmpm is pure
     # compute (about 0.99 on an idle machine); Firn waits on MPI start-up and frame I/O (about 0.9).
     starved = [(name, i + 1) for name, rows, floor in (("refmpm", ref, 0.9), ("firn-1", f1, 0.75), ("firn-2", f2, 0.75))

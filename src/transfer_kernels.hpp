@@ -213,19 +213,23 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
     }
     Slots<dim> col[3] = {};
     for (int j = 0; j < dim; ++j) col[j] = make_slots<dim>(0.0, A.col(j).data());
-    // Along a row node a gets w_a X + (w_a d_a) Y with X = wbc rb, Y = wbc col[0]: two FMAs.
-    double wd0[n];
-    for (int a = 0; a < n; ++a) wd0[a] = box.w[0][a] * box.d[0][a];
-    for (int c = 0; c < Box<dim, Kernel>::nz; ++c)
+    // Along a row node a gets w_a X + (w_a d_a) Y with X = w_b w_c (base + d_b col[1] +
+    // d_c col[2]) and Y = w_b w_c col[0]: two FMAs. X and Y are built a factor at a time, the
+    // parts of a layer c once (Z, U, V), so that a row costs three operations.
+    double wd0[n], wd1[n];
+    for (int a = 0; a < n; ++a) wd0[a] = box.w[0][a] * box.d[0][a], wd1[a] = box.w[1][a] * box.d[1][a];
+    for (int c = 0; c < Box<dim, Kernel>::nz; ++c) {
+      const double wc = box.w[2][c];
+      const Slots<dim> Z = wc * (base + box.d[2][c] * col[2]), U = wc * col[1], V = wc * col[0];
       for (int b = 0; b < n; ++b) {
-        const double wbc = box.w[1][b] * box.w[2][c];
         double* row = target + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
-        const Slots<dim> X = wbc * (base + box.d[1][b] * col[1] + box.d[2][c] * col[2]), Y = wbc * col[0];
+        const Slots<dim> X = box.w[1][b] * Z + wd1[b] * U, Y = box.w[1][b] * V;
         for (int a = 0; a < n; ++a) {
           double* node = row + a * L.stride[0];
           store_slots<dim>(node, load_slots<dim>(node) + box.w[0][a] * X + wd0[a] * Y);
         }
       }
+    }
   }
 }
 
@@ -240,27 +244,37 @@ struct MlsSums {
 template <int dim, class Kernel>
 FIRN_INLINE MlsSums<dim> gather_mls(const Box<dim, Kernel>& box, const LocalLayout<dim>& L, const double* local) {
   constexpr int n = Kernel::support;
-  double wd0[n];
-  for (int a = 0; a < n; ++a) wd0[a] = box.w[0][a] * box.d[0][a];
-  MlsSums<dim> g = {};
-  for (int c = 0; c < Box<dim, Kernel>::nz; ++c)
+  double wd0[n], wd1[n];
+  for (int a = 0; a < n; ++a) wd0[a] = box.w[0][a] * box.d[0][a], wd1[a] = box.w[1][a] * box.d[1][a];
+  // The weights are a tensor product, so the sums are taken a factor at a time: rows (w_a,
+  // w_a d_a), then layers (w_b, w_b d_b), then the box (w_c, w_c d_c): three FMAs per row and
+  // four per layer instead of the six per row of weighting each row by w_b w_c. Short
+  // dependency chains too: one FMA chain over all 27 nodes would make the gather latency-bound.
+  // Each sum starts from its first product (a sum from zero costs a move and an FMA).
+  MlsSums<dim> g;
+  for (int c = 0; c < Box<dim, Kernel>::nz; ++c) {
+    Slots<dim> ls, lx, ly;  // the layer's sums over its rows: w_b rs, w_b rx, w_b d_b rs
     for (int b = 0; b < n; ++b) {
-      const double wbc = box.w[1][b] * box.w[2][c];
       const double* row = local + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
-      // Row sums first (two FMAs per node, short dependency chains: one FMA chain over all
-      // 27 nodes would make the gather latency-bound), weighted by the row's wbc after.
-      Slots<dim> rs = {}, rx = {};
-      for (int a = 0; a < n; ++a) {
+      Slots<dim> rs = box.w[0][0] * load_slots<dim>(row), rx = wd0[0] * load_slots<dim>(row);
+      for (int a = 1; a < n; ++a) {
         const Slots<dim> node = load_slots<dim>(row + a * (1 + dim));
         rs += box.w[0][a] * node;
         rx += wd0[a] * node;
       }
-      const Slots<dim> ws = wbc * rs;
-      g.v += ws;
-      g.b[0] += wbc * rx;
-      g.b[1] += box.d[1][b] * ws;
-      g.b[2] += box.d[2][c] * ws;
+      if (b == 0) {
+        ls = box.w[1][0] * rs, lx = box.w[1][0] * rx, ly = wd1[0] * rs;
+      } else {
+        ls += box.w[1][b] * rs, lx += box.w[1][b] * rx, ly += wd1[b] * rs;
+      }
     }
+    const double wc = box.w[2][c], wdc = wc * box.d[2][c];
+    if (c == 0) {
+      g.v = wc * ls, g.b[0] = wc * lx, g.b[1] = wc * ly, g.b[2] = wdc * ls;
+    } else {
+      g.v += wc * ls, g.b[0] += wc * lx, g.b[1] += wc * ly, g.b[2] += wdc * ls;
+    }
+  }
   return g;
 }
 
