@@ -14,6 +14,17 @@ void p2g_explicit(const Particles<dim>& particles, const std::vector<Material<di
   p2g_terms<dim, P2GTerms::inertia_and_force>(particles, materials, settings, force, grid, local);
 }
 
+/// The fast G2P (SIMD gathers) or, with TransferSettings::reference, the scalar loops. (In this
+/// unit with the MLS kernels: split into a unit of its own, PIC/APIC/FLIP G2P made GCC inline
+/// p2g_mls differently, 501 callgrind instructions per particle-step instead of 479.)
+template <int dim, class K, Transfer scheme>
+G2PReport g2p_fast_or_reference(bool reference, const double* local, const Grid<dim>& grid,
+                                const std::vector<Material<dim>>& materials, double dt, double b, const Vec<dim>& lower,
+                                const Vec<dim>& upper, unsigned open_faces, Particles<dim>& particles) {
+  if (reference) return g2p_scheme<dim, K, scheme, false>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
+  return g2p_scheme<dim, K, scheme, true>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
+}
+
 template <int dim>
 G2PReport g2p(const double* local, const Grid<dim>& grid, const std::vector<Material<dim>>& materials,
               const TransferSettings& settings, double dt, const Vec<dim>& lower, const Vec<dim>& upper,
@@ -22,15 +33,10 @@ G2PReport g2p(const double* local, const Grid<dim>& grid, const std::vector<Mate
   return with_spline(grid.spline(), [&](auto kernel) -> G2PReport {
     using K = decltype(kernel);
     switch (settings.scheme) {
-      case Transfer::mls:
-        // Only MLS has a fast path of its own (gather_mls, mls_update_store); the others run
-        // the scalar loops either way.
-        if (settings.reference)
-          return g2p_scheme<dim, K, Transfer::mls, false>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
-        return g2p_scheme<dim, K, Transfer::mls, true>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
-      case Transfer::apic: return g2p_scheme<dim, K, Transfer::apic, false>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
-      case Transfer::pic: return g2p_scheme<dim, K, Transfer::pic, false>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
-      case Transfer::flip: return g2p_scheme<dim, K, Transfer::flip, false>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
+      case Transfer::mls: return g2p_fast_or_reference<dim, K, Transfer::mls>(settings.reference, local, grid, materials, dt, b, lower, upper, open_faces, particles);
+      case Transfer::apic: return g2p_fast_or_reference<dim, K, Transfer::apic>(settings.reference, local, grid, materials, dt, b, lower, upper, open_faces, particles);
+      case Transfer::pic: return g2p_fast_or_reference<dim, K, Transfer::pic>(settings.reference, local, grid, materials, dt, b, lower, upper, open_faces, particles);
+      case Transfer::flip: return g2p_fast_or_reference<dim, K, Transfer::flip>(settings.reference, local, grid, materials, dt, b, lower, upper, open_faces, particles);
     }
     return {};
   });

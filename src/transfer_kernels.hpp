@@ -16,6 +16,7 @@
 #define FIRN_INLINE [[gnu::always_inline]] inline
 
 namespace firn {
+
 // Internal linkage, as in one .cpp: each including file gets its own copies (it instantiates
 // different ones), and the compiler inlines them as it did in a single unit.
 namespace {
@@ -369,16 +370,64 @@ void p2g_run(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
   }
 }
 
-/// G2P of particles [begin, end). `fast`: MLS's SIMD gather (gather_mls) and, in 3-D, its
-/// SIMD F update and stores (mls_update_store); otherwise (every other scheme, and MLS's
-/// reference) the scalar loops, one node and one component at a time.
+/// The PIC / APIC / FLIP gather's sums as slot values (momentum parts, as MlsSums): v = sum w
+/// v_i, g[j] = sum v_i dw_i/dx_j (the kernel gradient, in grid units), b[j] = APIC's
+/// sum w v_i (a - fx)_j, and FLIP's old velocity sum w v_old,i (node slots 1 + dim ..).
+template <int dim>
+struct GradientSums {
+  Slots<dim> v, g[3], b[3], old;
+};
+
+/// Gather for PIC / APIC / FLIP, factored like gather_mls: rows, then layers, then the box;
+/// the kernel gradient is the tensor product with one factor differentiated (dw_a w_b w_c,
+/// w_a dw_b w_c, w_a w_b dw_c).
+template <int dim, class Kernel, Transfer scheme>
+FIRN_INLINE GradientSums<dim> gather_gradient(const Box<dim, Kernel>& box, const LocalLayout<dim>& L,
+                                              const double* local) {
+  constexpr int n = Kernel::support;
+  constexpr bool apic = scheme == Transfer::apic, flip = scheme == Transfer::flip;
+  double wd0[n], wd1[n];
+  for (int a = 0; a < n; ++a) wd0[a] = box.w[0][a] * box.d[0][a], wd1[a] = box.w[1][a] * box.d[1][a];
+  GradientSums<dim> s = {};
+  for (int c = 0; c < Box<dim, Kernel>::nz; ++c) {
+    // The layer's sums over its rows.
+    Slots<dim> ls = {}, lgx = {}, lgy = {}, lx = {}, ly = {}, lo = {};
+    for (int b = 0; b < n; ++b) {
+      const double* row = local + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
+      Slots<dim> rs = {}, rd = {}, rx = {}, ro = {};
+      for (int a = 0; a < n; ++a) {
+        const Slots<dim> node = load_slots<dim>(row + a * L.stride[0]);
+        rs += box.w[0][a] * node;
+        rd += box.dw[0][a] * node;
+        if constexpr (apic) rx += wd0[a] * node;
+        if constexpr (flip) ro += box.w[0][a] * load_slots<dim>(row + a * L.stride[0] + dim);  // momentum part: slots 1 + dim ..
+      }
+      ls += box.w[1][b] * rs;
+      lgx += box.w[1][b] * rd;
+      lgy += box.dw[1][b] * rs;
+      if constexpr (apic) lx += box.w[1][b] * rx, ly += wd1[b] * rs;
+      if constexpr (flip) lo += box.w[1][b] * ro;
+    }
+    const double wc = box.w[2][c];
+    s.v += wc * ls;
+    s.g[0] += wc * lgx;
+    s.g[1] += wc * lgy;
+    s.g[2] += box.dw[2][c] * ls;
+    if constexpr (apic) s.b[0] += wc * lx, s.b[1] += wc * ly, s.b[2] += (wc * box.d[2][c]) * ls;
+    if constexpr (flip) s.old += wc * lo;
+  }
+  return s;
+}
+
+/// G2P of particles [begin, end). `fast`: the SIMD gathers (gather_mls, gather_gradient) and,
+/// for MLS in 3-D, the SIMD F update and stores (mls_update_store); otherwise (the reference)
+/// the scalar loops, one node and one component at a time.
 template <int dim, class Kernel, Transfer scheme, bool fast, class Model>
 void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, double dt, double flip_blend,
              const Vec<dim>& lower, const Vec<dim>& upper, unsigned open_faces, Particles<dim>& P, std::size_t begin,
              std::size_t end, G2PReport& report) {
-  static_assert(!fast || scheme == Transfer::mls, "only MLS has a fast G2P");
   constexpr int nm = dim * dim;
-  constexpr bool simd_update = fast && dim == 3;  // C and F computed and stored by mls_update_store
+  constexpr bool simd_update = fast && dim == 3 && scheme == Transfer::mls;  // C and F computed and stored by mls_update_store
   const LocalLayout<dim> L(grid);
   const double dx = grid.dx(), inv_dx = grid.inv_dx();
   const double Dinv = Kernel::inertia_inv * inv_dx * inv_dx;
@@ -399,12 +448,22 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
     Vec<dim> v_grid, v_old = Vec<dim>::Zero();
     Mat<dim> B = Mat<dim>::Zero(), grad_v = Mat<dim>::Zero();
     [[maybe_unused]] MlsSums<dim> sums;
-    if constexpr (fast) {
+    if constexpr (fast && scheme == Transfer::mls) {
       sums = gather_mls<dim, Kernel>(box, L, local);
       for (int i = 0; i < dim; ++i) {
         v_grid[i] = momentum<dim>(sums.v, i);
         if constexpr (!simd_update)
           for (int j = 0; j < dim; ++j) B(i, j) = momentum<dim>(sums.b[j], i);
+      }
+    } else if constexpr (fast) {
+      const GradientSums<dim> g = gather_gradient<dim, Kernel, scheme>(box, L, local);
+      for (int i = 0; i < dim; ++i) {
+        v_grid[i] = momentum<dim>(g.v, i);
+        if constexpr (scheme == Transfer::flip) v_old[i] = momentum<dim>(g.old, i);
+        for (int j = 0; j < dim; ++j) {
+          grad_v(i, j) = momentum<dim>(g.g[j], i);
+          if constexpr (scheme == Transfer::apic) B(i, j) = momentum<dim>(g.b[j], i);
+        }
       }
     } else {
       // v = sum w v_i, B = sum w v_i (a - fx)^T (APIC, MLS), grad v = sum v_i grad w^T (all but
