@@ -11,7 +11,18 @@ void p2g_explicit(const Particles<dim>& particles, const std::vector<Material<di
   P2GForce force;
   force.scale = dt;
   force.slot = explicit_force_slot(dim, settings.scheme);
-  p2g_terms<dim, P2GTerms::inertia_and_force>(particles, materials, settings.scheme, force, grid, local);
+  p2g_terms<dim, P2GTerms::inertia_and_force>(particles, materials, settings, force, grid, local);
+}
+
+/// The fast G2P (SIMD gathers) or, with TransferSettings::reference, the scalar loops. (In this
+/// unit with the MLS kernels: split into a unit of its own, PIC/APIC/FLIP G2P made GCC inline
+/// p2g_mls differently, 501 callgrind instructions per particle-step instead of 479.)
+template <int dim, class K, Transfer scheme>
+G2PReport g2p_fast_or_reference(bool reference, const double* local, const Grid<dim>& grid,
+                                const std::vector<Material<dim>>& materials, double dt, double b, const Vec<dim>& lower,
+                                const Vec<dim>& upper, unsigned open_faces, Particles<dim>& particles) {
+  if (reference) return g2p_scheme<dim, K, scheme, false>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
+  return g2p_scheme<dim, K, scheme, true>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
 }
 
 template <int dim>
@@ -22,10 +33,10 @@ G2PReport g2p(const double* local, const Grid<dim>& grid, const std::vector<Mate
   return with_spline(grid.spline(), [&](auto kernel) -> G2PReport {
     using K = decltype(kernel);
     switch (settings.scheme) {
-      case Transfer::mls: return g2p_scheme<dim, K, Transfer::mls>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
-      case Transfer::apic: return g2p_scheme<dim, K, Transfer::apic>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
-      case Transfer::pic: return g2p_scheme<dim, K, Transfer::pic>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
-      case Transfer::flip: return g2p_scheme<dim, K, Transfer::flip>(local, grid, materials, dt, b, lower, upper, open_faces, particles);
+      case Transfer::mls: return g2p_fast_or_reference<dim, K, Transfer::mls>(settings.reference, local, grid, materials, dt, b, lower, upper, open_faces, particles);
+      case Transfer::apic: return g2p_fast_or_reference<dim, K, Transfer::apic>(settings.reference, local, grid, materials, dt, b, lower, upper, open_faces, particles);
+      case Transfer::pic: return g2p_fast_or_reference<dim, K, Transfer::pic>(settings.reference, local, grid, materials, dt, b, lower, upper, open_faces, particles);
+      case Transfer::flip: return g2p_fast_or_reference<dim, K, Transfer::flip>(settings.reference, local, grid, materials, dt, b, lower, upper, open_faces, particles);
     }
     return {};
   });

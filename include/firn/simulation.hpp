@@ -89,6 +89,9 @@ class Simulation {
   /// What this rank sent since the Simulation was built: the halo exchanges of its grids, the
   /// steps' migrations, the moves after a new split (not those of set-up or restore()).
   const CommCounters& comm_counters() const { return comm_counters_; }
+  /// This rank's particle-steps whose return mapping yielded (G2PReport::yielded), since this
+  /// Simulation was made (a measurement of the run, not state: a restart counts afresh).
+  double yielded_particle_steps() const { return yielded_particle_steps_; }
 
  private:
   /// domain.rebalance_interval: if the particle counts per rank have drifted apart, a new split
@@ -131,6 +134,7 @@ class Simulation {
   double checkpoint_seconds_ = 0;    // how long the last checkpoint write took
   double frame_seconds_ = 0;         // how long the last frame write took
   double step_seconds_ = 0;          // how long the last step took
+  double yielded_particle_steps_ = 0;
 };
 
 }  // namespace firn
