@@ -91,7 +91,6 @@ def main():
         words = ['"%s/rss.%s"' % (tmp, rank) if w == "@@FILE@@" else shlex.quote(w) for w in rss_prefix("@@FILE@@")]
         cmd = mpirun(args, args.ranks) + ["sh", "-c", " ".join(words) + ' "$@"', "sh", firn, SCENE] + overrides
         cmd += ["--output", out_dir, "-log_view"]
-        t0 = time.monotonic()
         out, wall = run(cmd, args.timeout)
         m = re.search(r"summary: steps=(\d+) particles=(\d+) stepping_seconds=(\S+)", out)
         if not m:

@@ -155,7 +155,7 @@ inline void write_failure_for_tests(MPI_Comm comm, const std::string& what) {
 }
 
 /// Collective: creates /group/name of extents `dims` and writes this rank's box [start, start +
-/// count) (a contiguous C-order buffer at `data`) with the collective transfer list `dxpl`.
+/// count) (a contiguous C-order buffer at `data`) with the transfer list `dxpl` (data_transfer()).
 /// Every rank must call it, also those with an empty box, which select nothing in both
 /// dataspaces: collective I/O needs every rank in H5Dwrite. `what` names the dataset in
 /// messages. A failure on any rank (a full disk may fail one rank's part only) is agreed

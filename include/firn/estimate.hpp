@@ -28,7 +28,7 @@ struct RunEstimate {
   std::array<long long, 3> nodes{1, 1, 1};  // grid nodes per axis, padding included
   double grid_nodes = 0;     // their product
   int dof = 0;               // values per node
-  double particle_bytes = 0;  // bytes per particle at the peak (storage, growth, frame buffers)
+  double particle_bytes = 0;  // bytes per particle at the peak (storage, seeding room, the sort)
   double node_bytes = 0;      // bytes per grid node (the DMDA's vectors)
   double memory_per_rank = 0;  // bytes, with the particles and nodes shared evenly
   double frames = 0;           // frames the run writes (0 without output)
