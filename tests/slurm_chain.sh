@@ -19,7 +19,7 @@
 #      shell itself gets no TERM;
 #   3. the chain: slurm.sh with sbatch --time=1 and FIRN_WALL_MARGIN set so that Firn's
 #      --max-wall budget (the job's remaining time minus the margin) is about a quarter of the
-#      reference's time plus 2 s (5 to 40 s). Each job stops on its budget with a checkpoint,
+#      reference's time plus 2 s (4 to 40 s). Each job stops on its budget with a checkpoint,
 #      exits 4 and resubmits itself, and the next continues from that checkpoint, until the run
 #      finishes. At least 2 jobs must run; each must start at the previous one's checkpoint step
 #      and advance it;
@@ -168,11 +168,12 @@ done
 say "Slurm $(sinfo --version | cut -d' ' -f2) up in $(elapsed "$t0") s (munged, slurmctld, slurmd: pids ${pids[*]}; $tmp)"
 
 # --- the scene -----------------------------------------------------------------------------
-# jelly_water.toml: the jelly block hits the water at 0.14 s; finer particles (17860), 5600 steps: 7
-# to 70 s of stepping on 2 ranks here, depending on the load. 5 frames, diagnostics every step,
-# a checkpoint only when stopped.
+# jelly_water.toml: the jelly block hits the water at 0.14 s; finer particles (17860), about 12000
+# steps to 1 s: 9 s of stepping on 2 ranks of an idle 2-core machine, several times that under
+# load. 10 frames, diagnostics every step, a checkpoint only when stopped. Long enough that the
+# stepping alone outlasts a chain job's budget (below), so the chain needs at least 2 jobs.
 scene=$root/inputs/jelly_water.toml
-sets=(--set time.end=0.5 --set output.interval=0.1 --set output.diagnostics_interval=1
+sets=(--set time.end=1.0 --set output.interval=0.1 --set output.diagnostics_interval=1
       --set domain.cell_size=0.004)
 export FIRN="$firn"
 cd "$tmp" || fail "cd $tmp"
@@ -221,7 +222,7 @@ signal_step=$(sed -n 's/.*event=end status=4 step=\([0-9]*\) action=chain-cap.*/
 # --- 3. the chain --------------------------------------------------------------------------
 # The budget: about a quarter of the reference's time, so that the run takes about 3 jobs. The
 # remaining time squeue reports at a 1-minute job's start is 59 or 60 s.
-budget=$(( t_ref / 4 + 2 )); [ "$budget" -lt 5 ] && budget=5; [ "$budget" -gt 40 ] && budget=40
+budget=$(( t_ref / 4 + 2 )); [ "$budget" -lt 4 ] && budget=4; [ "$budget" -gt 40 ] && budget=40
 margin=${FIRN_WALL_MARGIN:-$(( 59 - budget ))}
 out=$tmp/chain
 state=$out/firn_chain.txt
