@@ -532,6 +532,93 @@ TEST(PolarRotation, NewtonSchulzMatchesSvd3D) {
   std::printf("  polar (Newton-Schulz or SVD) vs U V^T: worst %.1f eps\n", worst);
 }
 
+// log_spd_moderate (sand's Hencky strain without an SVD) against U diag(log sigma^2) U^T of the
+// SVD, for log strains up to the series' limit (|Y|_F <= 0.3), near the identity (where the
+// series takes few terms) and isotropic ones; it must decline beyond the limit. The series is
+// summed to 2^-53 of the largest strain; both sides carry a few eps of absolute rounding (B - I
+// here, log sigma there), so the tolerance is 50 eps absolute (|log B| <= 0.62 where taken).
+TEST(LogSpdModerate, MatchesSvd3D) {
+  std::mt19937 rng(38);
+  std::uniform_real_distribution<double> u(0, 1);
+  double worst = 0;
+  int taken = 0, declined = 0;
+  for (int i = 0; i < 4000; ++i) {
+    const double amp = i % 4 == 0 ? 1e-4 * u(rng) : (i % 4 == 1 ? 0.05 * u(rng) : 0.45 * u(rng));
+    Vec<3> log_sigma;
+    for (int k = 0; k < 3; ++k) log_sigma(k) = amp * (2 * u(rng) - 1);
+    if (i % 16 == 3) log_sigma.setConstant(log_sigma(0));  // isotropic: repeated eigenvalues
+    const Mat<3> F = with_singular<3>(rng, Vec<3>(log_sigma.array().exp()));
+    const firn::SVD<3> s = firn::svd_rotations<3>(F);
+    const Mat<3> reference = s.U * Vec<3>(2 * s.sigma.array().log()).asDiagonal() * s.U.transpose();
+    const Mat<3> B = F * F.transpose();
+    Mat<3> L = Mat<3>::Constant(7.0);
+    const bool ok = firn::log_spd_moderate(B, L);
+    // |Y|_F = |tanh(log sigma)| for B = F F^T: taken up to 0.3, declined beyond.
+    const double y = Vec<3>(log_sigma.array().tanh()).norm();
+    if (y < 0.2999) {
+      ASSERT_TRUE(ok) << "log sigma " << log_sigma.transpose();
+    } else if (y > 0.3001) {
+      ASSERT_FALSE(ok) << "log sigma " << log_sigma.transpose();
+    }
+    if (!ok) {
+      EXPECT_TRUE(L == Mat<3>::Constant(7.0));  // untouched
+      ++declined;
+      continue;
+    }
+    ++taken;
+    const double scale = 1;  // see above
+    const double err = (L - reference).norm() / scale;
+    worst = std::max(worst, err / kEps);
+    EXPECT_LT(err, 50 * kEps) << "log sigma " << log_sigma.transpose();
+    EXPECT_TRUE(L == L.transpose());
+    Mat<3> half;
+    ASSERT_TRUE(firn::log_spd_moderate(B, half, 0.5));
+    EXPECT_LT((half - 0.5 * L).norm(), 4 * kEps * scale);
+  }
+  EXPECT_GT(taken, 2000);
+  EXPECT_GT(declined, 200);
+  Mat<3> L;
+  ASSERT_TRUE(firn::log_spd_moderate(Mat<3>::Identity(), L));
+  EXPECT_TRUE(L == Mat<3>::Zero());
+  std::printf("  log_spd_moderate vs the SVD: worst %.1f eps of the strain\n", worst);
+}
+
+// exp_symmetric_small (sand's return to the cone without an SVD) against the exponential from
+// Eigen's symmetric eigensolver, for |A|_F up to 1; it must decline beyond. Tolerance 100 eps
+// relative (the eigensolver's own rounding is a few tens of eps).
+TEST(ExpSymmetricSmall, MatchesEigenSolver3D) {
+  std::mt19937 rng(39);
+  std::uniform_real_distribution<double> u(0, 1);
+  double worst = 0;
+  for (int i = 0; i < 2000; ++i) {
+    Mat<3> A = Mat<3>::Zero();
+    for (int r = 0; r < 3; ++r)
+      for (int c = r; c < 3; ++c) A(r, c) = A(c, r) = 2 * u(rng) - 1;
+    const double target = i % 3 == 0 ? 1e-3 * u(rng) : 1.2 * u(rng);
+    A *= target / A.norm();
+    Eigen::SelfAdjointEigenSolver<Mat<3>> eig(A);
+    const Mat<3> reference =
+        eig.eigenvectors() * Vec<3>(eig.eigenvalues().array().exp()).asDiagonal() * eig.eigenvectors().transpose();
+    Mat<3> X = Mat<3>::Constant(7.0);
+    const bool ok = firn::exp_symmetric_small(A, X);
+    if (target > 1.0001) {
+      EXPECT_FALSE(ok);
+      EXPECT_TRUE(X == Mat<3>::Constant(7.0));
+      continue;
+    }
+    if (target < 0.9999) ASSERT_TRUE(ok) << "|A| " << target;
+    if (!ok) continue;
+    const double err = (X - reference).norm() / reference.norm();
+    worst = std::max(worst, err / kEps);
+    EXPECT_LT(err, 100 * kEps) << "A =\n" << A;
+    EXPECT_TRUE(X == X.transpose());
+  }
+  Mat<3> X;
+  ASSERT_TRUE(firn::exp_symmetric_small(Mat<3>::Zero(), X));
+  EXPECT_TRUE(X == Mat<3>::Identity());
+  std::printf("  exp_symmetric_small vs the eigensolver: worst %.1f eps\n", worst);
+}
+
 // singular_values_within (the test that lets snow skip the SVD) agrees with the SVD away from
 // the bounds, in 2-D and 3-D, for F near the snow bounds [0.975, 1.0075] and far off.
 template <int dim>

@@ -436,6 +436,59 @@ TYPED_TEST(Dim, DruckerPragerProjectAdmissibleAndIdempotent) {
   }
 }
 
+// 3-D sand maps on the spatial strain E = 1/2 log(F F^T) (DruckerPrager::project_spatial, no
+// SVD) and falls back to the principal strains of the SVD (project_principal) only beyond
+// moderate strains: both must give the same F, q and v_c, on every branch (inside, on the cone,
+// at the tip, the volume given back), with and without cohesion, hardening, the volume
+// correction and mu(I); and the stress of the spatial strain must be the SVD's. Tolerance
+// 1e-13 (relative to |F| and the modulus): both are a few ulp of the strain (log/exp, the
+// series to 2^-53), and a wrong sign, factor or branch is off by the plastic increment (>= 1e-6).
+TEST(DruckerPragerSpatial, MatchesPrincipal3D) {
+  std::mt19937 rng(95);
+  std::uniform_real_distribution<double> u(0, 1);
+  int kinds[4] = {0, 0, 0, 0};  // inside, volume given back, cone, tip
+  for (int variant = 0; variant < 5; ++variant) {
+    DruckerPrager<3> m = make_sand<3>(variant == 1 ? 100.0 : 0.0);
+    m.hardening = variant == 2;
+    m.volume_correction = variant == 3;
+    if (variant == 4) m.mu_s = std::sin(30 * kPi / 180);
+    const double modulus = m.lambda + 2 * m.mu;
+    for (int trial = 0; trial < 600; ++trial) {
+      const Mat<3> F0 = random_F<3>(rng, trial % 3 == 0 ? 0.002 : 0.05);
+      const double plastic0 = 1.0 + 0.01 * (trial % 5);
+      const double gain0 = m.volume_correction && trial % 2 ? 0.02 * u(rng) : 0.0;
+      Mat<3> Fs = F0, Fp = F0;
+      double ps = plastic0, pp = plastic0, gs = gain0, gp = gain0;
+      const double dt = variant == 4 ? 1e-4 : 0.0;
+      ASSERT_TRUE(m.project_spatial(Fs, ps, gs, dt)) << "F0 =\n" << F0;
+      m.project_principal(Fp, pp, gp, dt);
+      EXPECT_LT((Fs - Fp).norm(), 1e-13 * F0.norm()) << "variant " << variant << ", F0 =\n" << F0;
+      EXPECT_NEAR(ps, pp, 1e-13);
+      EXPECT_NEAR(gs, gp, 1e-13);
+      EXPECT_LT((m.kirchhoff(F0, Mat<3>::Zero(), plastic0) - firn::svd_rotations<3>(F0).U *
+                 m.principal_kirchhoff(Vec<3>(firn::svd_rotations<3>(F0).sigma.array().log())).asDiagonal() *
+                 firn::svd_rotations<3>(F0).U.transpose()).norm(), 1e-13 * modulus);
+      const bool same_volume = std::abs(std::log(Fp.determinant()) - std::log(F0.determinant())) < 1e-12;
+      if (Fp == F0) ++kinds[0];
+      else if (gain0 > 0 && pp == plastic0) ++kinds[1];
+      else if (same_volume) ++kinds[2];
+      else ++kinds[3];
+    }
+  }
+  EXPECT_GT(kinds[0], 100);
+  EXPECT_GT(kinds[1], 20);
+  EXPECT_GT(kinds[2], 100);
+  EXPECT_GT(kinds[3], 100);
+  // Beyond moderate strains (log strain 0.5) the spatial map declines and project() takes the SVD.
+  const DruckerPrager<3> m = make_sand<3>();
+  Mat<3> F = Vec<3>(std::exp(0.5), 1.0, std::exp(-0.5)).asDiagonal();
+  double q = 1, g = 0;
+  EXPECT_FALSE(m.project_spatial(F, q, g, 0.0));
+  EXPECT_TRUE(F == Mat<3>(Vec<3>(std::exp(0.5), 1.0, std::exp(-0.5)).asDiagonal()));
+  std::printf("  spatial vs principal return mapping: inside %d, volume back %d, cone %d, tip %d\n", kinds[0],
+              kinds[1], kinds[2], kinds[3]);
+}
+
 // Elastic states, compressive strain with a small deviatoric part well inside the cone
 // (|eps_hat| = 1e-5 against alpha (d lambda + 2 mu)/(2 mu) |tr eps| ~ 1e-3): untouched, bitwise.
 TYPED_TEST(Dim, DruckerPragerElasticStatesUntouched) {

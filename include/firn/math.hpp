@@ -282,6 +282,81 @@ inline bool polar_newton_schulz(const Mat<3>& F, Mat<3>& R, double det) {
 
 }  // namespace detail
 
+/// A symmetric 3x3 matrix by its six entries, for the series below: the product of two that
+/// commute (polynomials in the same matrix) is symmetric, so six dot products give it.
+struct Sym3 {
+  double xx, yy, zz, xy, xz, yz;
+  static Sym3 of(const Mat<3>& A) {  // the upper triangle of A
+    return {A(0, 0), A(1, 1), A(2, 2), A(0, 1), A(0, 2), A(1, 2)};
+  }
+  Mat<3> matrix() const {
+    Mat<3> A;
+    A << xx, xy, xz, xy, yy, yz, xz, yz, zz;
+    return A;
+  }
+  /// A B for B commuting with A.
+  Sym3 times_commuting(const Sym3& b) const {
+    return {xx * b.xx + xy * b.xy + xz * b.xz, xy * b.xy + yy * b.yy + yz * b.yz, xz * b.xz + yz * b.yz + zz * b.zz,
+            xx * b.xy + xy * b.yy + xz * b.yz, xx * b.xz + xy * b.yz + xz * b.zz, xy * b.xz + yy * b.yz + yz * b.zz};
+  }
+  double squared_norm() const { return xx * xx + yy * yy + zz * zz + 2 * (xy * xy + xz * xz + yz * yz); }
+};
+
+/// log B of a symmetric positive definite 3x3 B (B = F F^T of a moderate strain), without an
+/// eigendecomposition: log B = 2 artanh(Y) = 2 Y (1 + Y^2/3 + Y^4/5 + ...), Y = (B - I)(B + I)^-1,
+/// a symmetric matrix that commutes with B, its eigenvalues tanh(eps_i) for B's eigenvalues
+/// exp(2 eps_i). The terms are counted from y = |Y|_F (>= every |tanh eps_i|) so that the
+/// truncation, below y^(2n) / (2n + 1) relative to the largest |eps_i|, is under 2^-53: 7 terms at
+/// y = 0.05 (a log strain of 5 %), 16 at y = 0.3. Beyond y = 0.3 (log strains above 0.31) it
+/// returns false and leaves L alone: the caller takes the SVD. 18 multiplications a term and one
+/// division: a few times cheaper than svd3 for the strains of sand. L = scale log B (scale 1/2:
+/// the Hencky strain of B = F F^T).
+inline bool log_spd_moderate(const Mat<3>& B, Mat<3>& L, double scale = 1) {
+  // (B + I)^-1 = adj(B + I) / det(B + I); B + I is symmetric with eigenvalues > 1.
+  const double a = B(0, 0) + 1, b = B(1, 1) + 1, c = B(2, 2) + 1, d = B(0, 1), e = B(0, 2), f = B(1, 2);
+  const double axx = b * c - f * f, ayy = a * c - e * e, azz = a * b - d * d;
+  const double axy = e * f - d * c, axz = d * f - e * b, ayz = d * e - a * f;
+  const double inv = 1 / (a * axx + d * axy + e * axz);
+  const Sym3 shifted_inverse{axx * inv, ayy * inv, azz * inv, axy * inv, axz * inv, ayz * inv};
+  const Sym3 Bm{a - 2, b - 2, c - 2, d, e, f};  // B - I
+  const Sym3 Y = Bm.times_commuting(shifted_inverse);
+  const double y2 = Y.squared_norm();
+  if (!(y2 <= 0.09)) return false;
+  int n = 1;  // the smallest n with y^(2n) < 2^-53 (2n + 1)
+  for (double p = y2; n < 24 && p >= 0x1p-53 * (2 * n + 1); p *= y2) ++n;
+  const Sym3 Z = Y.times_commuting(Y);
+  Sym3 S{1.0 / (2 * n - 1), 1.0 / (2 * n - 1), 1.0 / (2 * n - 1), 0, 0, 0};
+  for (int k = n - 2; k >= 0; --k) {
+    S = S.times_commuting(Z);
+    const double ck = 1.0 / (2 * k + 1);
+    S.xx += ck, S.yy += ck, S.zz += ck;
+  }
+  const Sym3 R = Y.times_commuting(S);
+  const double k = 2 * scale;
+  L << k * R.xx, k * R.xy, k * R.xz, k * R.xy, k * R.yy, k * R.yz, k * R.xz, k * R.yz, k * R.zz;
+  return true;
+}
+
+/// exp A of a symmetric 3x3 A with |A|_F <= 1 by its Taylor series (Horner), the terms counted
+/// so that the truncation a^n / n! (a = |A|_F) is under 2^-53: 8 terms at a = 0.01, 18 at a = 1.
+/// Returns false for a larger A (X untouched).
+inline bool exp_symmetric_small(const Mat<3>& A, Mat<3>& X) {
+  const Sym3 a = Sym3::of(A);
+  const double a2 = a.squared_norm();
+  if (!(a2 <= 1)) return false;
+  const double an = std::sqrt(a2);
+  int n = 1;  // the smallest n with a^n / n! < 2^-53
+  for (double t = an; n < 24 && t >= 0x1p-53; t *= an / (n + 1)) ++n;
+  Sym3 S{1, 1, 1, 0, 0, 0};
+  for (int k = n; k >= 1; --k) {
+    S = S.times_commuting(a);
+    const double r = 1.0 / k;
+    S = {S.xx * r + 1, S.yy * r + 1, S.zz * r + 1, S.xy * r, S.xz * r, S.yz * r};
+  }
+  X = S.matrix();
+  return true;
+}
+
 /// SVD with rotation factors (see SVD). 2-D: closed form (detail::svd2). 3-D: one-sided Jacobi
 /// (detail::svd3), accurate to a few ulp of |F| in reconstruction and orthogonality, and to
 /// high relative accuracy in the singular values. Degenerate F (repeated or zero singular

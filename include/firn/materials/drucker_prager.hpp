@@ -186,10 +186,77 @@ struct DruckerPrager {
     return (2 * mu * eps).array() + lambda * eps.sum();
   }
 
+  /// The spatial Hencky strain E = 1/2 log(F F^T) = U diag(log sigma) U^T, 3-D, for det F > 0 and
+  /// log strains up to 0.31 (log_spd_moderate's series): the strain without an SVD, which is
+  /// what a step of sand otherwise spends most of its time on (two per particle: the return
+  /// mapping and the stress). false: take the SVD (2-D always: svd2 is closed form and cheaper).
+  static bool spatial_hencky(const Mat<dim>& F, double det, Mat<dim>& E) {
+    if constexpr (dim == 3) {
+      return det > 0 && log_spd_moderate(symmetric_abt<3>(F, F), E, 0.5);
+    } else {
+      (void)F, (void)det, (void)E;
+      return false;
+    }
+  }
+
   Mat<dim> kirchhoff(const Mat<dim>& F, const Mat<dim>& /*grad_v*/, StateIn /*state*/) const {
+    Mat<dim> E;
+    if (spatial_hencky(F, F.determinant(), E)) {  // tau = 2 mu E + lambda tr(E) I
+      Mat<dim> tau = (2 * mu) * E;
+      tau.diagonal().array() += lambda * E.trace();
+      return tau;
+    }
     const SVD<dim> s = svd_rotations<dim>(F);
     const Vec<dim> eps = s.sigma.array().log();
     return s.U * principal_kirchhoff(eps).asDiagonal() * s.U.transpose();
+  }
+
+  /// The cone at friction angle phi in the return mapping's terms: alpha, k = (d lambda + 2 mu) /
+  /// (2 mu) alpha (the tr-coefficient of delta_gamma) and kc = k_c / (2 mu). Kept for the last
+  /// phi (and mu, lambda, cohesion, cone) asked: sand without friction hardening has one, and its sines and cosines
+  /// per particle were 2 % of a step.
+  struct ConeTerms {
+    double phi = std::numeric_limits<double>::quiet_NaN(), mu = 0, lambda = 0, cohesion = 0;
+    Cone cone = Cone::plane_strain;
+    double alpha = 0, k = 0, kc = 0;
+  };
+  mutable ConeTerms cone_terms_;
+  const ConeTerms& cone_terms(double phi) const {
+    const ConeTerms& t = cone_terms_;
+    if (!(phi == t.phi && mu == t.mu && lambda == t.lambda && cohesion == t.cohesion && cone == t.cone)) {
+      const double a = alpha(phi);
+      cone_terms_ = {phi, mu, lambda, cohesion, cone, a, (dim * lambda + 2 * mu) / (2 * mu) * a,
+                     cohesion_term(phi) / (2 * mu)};
+    }
+    return cone_terms_;
+  }
+
+  /// The outcome of the return mapping, decided on the invariants of the corrected trial Hencky
+  /// strain eps (tr = tr eps, hat = |dev eps|) and the accumulated strain q: inside the cone
+  /// (unchanged), radially onto it (eps_new = eps - scale dev eps), or to the tip
+  /// (eps_new = e_tip 1); dq the plastic strain increment on the cone.
+  struct Return {
+    enum Kind { inside, radial, tip } kind = inside;
+    double scale = 0, e_tip = 0, dq = 0;
+  };
+  Return return_mapping(double tr, double hat, double q, double dt) const {
+    const double phi = rate_dependent() ? std::asin(mu_s) : friction(q);
+    const ConeTerms& c = cone_terms(phi);
+    const double alpha = c.alpha, k = c.k, kc = c.kc;
+    Return r;
+    if (alpha > 0 && k * tr > kc) {  // beyond the tip (tr > 0 without cohesion)
+      // Tip: hydrostatic strain e with (d lambda + 2 mu) e = c cot(phi), i.e. d k e = kc.
+      r.kind = Return::tip;
+      r.e_tip = kc / (dim * k);  // (dq: |eps - e_tip 1|, the caller's)
+      return r;
+    }
+    const double dgamma = hat + k * tr - kc;
+    if (dgamma <= 0) return r;  // inside the cone: elastic
+    const double dg = rate_dependent() ? rate_dependent_increment(hat, tr, dgamma, dt) : dgamma;
+    r.kind = Return::radial;
+    r.scale = dg / hat;
+    r.dq = dg;
+    return r;
   }
 
   /// Return mapping in log-strain space (Klar et al. 2016, Alg. 2; non-associative: the
@@ -199,45 +266,71 @@ struct DruckerPrager {
   /// q += |plastic strain increment|. `gain` = v_c of the volume correction (see above; left
   /// untouched without the option).
   /// `dt` is the step (for mu(I)'s shear rate; 0: quasi-static).
+  /// 3-D, moderate strains: on the spatial strain E (spatial_hencky), no SVD. The new strain is
+  /// an isotropic function of the old, so F_new = exp(E_new - E) F: e^(v_c/d) F inside,
+  /// e^(v_c/d) exp(-scale dev E) F on the cone, e^(e_tip) R (R the polar rotation of F) at the
+  /// tip. Otherwise, and in 2-D: on the principal strains of the SVD.
   void project(Mat<dim>& F, double& plastic, double& gain, double dt = 0) const {
+    if constexpr (dim == 3)
+      if (project_spatial(F, plastic, gain, dt)) return;
+    project_principal(F, plastic, gain, dt);
+  }
+
+  bool project_spatial(Mat<dim>& F, double& plastic, double& gain, double dt) const {
+    const double det = F.determinant();
+    Mat<dim> E;
+    if (!spatial_hencky(F, det, E)) return false;
+    const double vc = volume_correction ? gain : 0.0;
+    const double tr_trial = E.trace(), tr = tr_trial + vc;  // the corrected trial strain's trace
+    Mat<dim> dev = E;
+    dev.diagonal().array() -= tr_trial / dim;
+    const Return r = return_mapping(tr, dev.norm(), accumulated_strain(plastic), dt);
+    Mat<dim> Fn;
+    switch (r.kind) {
+      case Return::inside:
+        if (vc == 0) return true;
+        Fn = std::exp(vc / dim) * F;  // only the volume given back
+        break;
+      case Return::radial: {
+        Mat<dim> X;
+        if (!exp_symmetric_small(-r.scale * dev, X)) return false;
+        Fn = std::exp(vc / dim) * (X * F);
+        break;
+      }
+      case Return::tip:
+        Fn = std::exp(r.e_tip) * polar_rotation<dim>(F, det);
+        E.diagonal().array() += vc / dim - r.e_tip;  // eps - e_tip 1
+        break;
+    }
+    F = Fn;
+    plastic += r.kind == Return::tip ? E.norm() : r.dq;
+    finish_gain(gain, r, tr_trial, vc);
+    return true;
+  }
+
+  void project_principal(Mat<dim>& F, double& plastic, double& gain, double dt) const {
     SVD<dim> s = svd_rotations<dim>(F);
     if (!(s.sigma(dim - 1) > 0)) return;  // inverted / degenerate: let the caller flag it
-    const double q = accumulated_strain(plastic);
-    const double phi = rate_dependent() ? std::asin(mu_s) : friction(q);
-    const double alpha = this->alpha(phi);
     const Vec<dim> eps_trial = s.sigma.array().log();
     const double vc = volume_correction ? gain : 0.0;
     const Vec<dim> eps = eps_trial.array() + vc / dim;  // corrected trial strain
     const double tr = eps.sum();
     const Vec<dim> eps_hat = eps.array() - tr / dim;
-    const double k = (dim * lambda + 2 * mu) / (2 * mu) * alpha;  // tr-coefficient of delta_gamma
-    const double kc = cohesion_term(phi) / (2 * mu);
-    Vec<dim> eps_new;
-    double dq;
-    const bool at_tip = alpha > 0 && k * tr > kc;
-    if (at_tip) {  // beyond the tip (tr > 0 without cohesion)
-      // Tip: hydrostatic strain e with (d lambda + 2 mu) e = c cot(phi), i.e. d k e = kc.
-      const double e_tip = kc / (dim * k);
-      eps_new.setConstant(e_tip);
-      dq = (eps - eps_new).norm();
-    } else {
-      const double dgamma = eps_hat.norm() + k * tr - kc;
-      if (dgamma <= 0) {  // inside the cone: elastic
-        if (vc == 0) return;
-        eps_new = eps;  // only the volume given back
-        dq = 0;
-      } else {
-        const double dg = rate_dependent() ? rate_dependent_increment(eps_hat.norm(), tr, dgamma, dt) : dgamma;
-        eps_new = eps - dg / eps_hat.norm() * eps_hat;
-        dq = dg;
-      }
-    }
+    const Return r = return_mapping(tr, eps_hat.norm(), accumulated_strain(plastic), dt);
+    Vec<dim> eps_new = eps;  // inside: only the volume given back
+    if (r.kind == Return::inside && vc == 0) return;
+    if (r.kind == Return::radial) eps_new = eps - r.scale * eps_hat;
+    if (r.kind == Return::tip) eps_new.setConstant(r.e_tip);
     s.sigma = eps_new.array().exp();
     F = s.U * s.sigma.asDiagonal() * s.V.transpose();
-    plastic += dq;
-    // v_c += tr(eps_trial) - tr(eps_new): at the tip the volume beyond it is stored; inside or on
-    // the cone the trace of the corrected strain is kept, so v_c is all given back (exactly 0).
-    if (volume_correction) gain = at_tip ? std::max(0.0, vc + eps_trial.sum() - eps_new.sum()) : 0.0;
+    plastic += r.kind == Return::tip ? (eps - eps_new).norm() : r.dq;
+    finish_gain(gain, r, eps_trial.sum(), vc);
+  }
+
+  /// v_c += tr(eps_trial) - tr(eps_new): at the tip the volume beyond it is stored; inside or on
+  /// the cone the trace of the corrected strain is kept, so v_c is all given back (exactly 0).
+  void finish_gain(double& gain, const Return& r, double tr_trial, double vc) const {
+    if (volume_correction) gain = r.kind == Return::tip ? std::max(0.0, vc + tr_trial - dim * r.e_tip) : 0.0;
   }
   /// mu(I)'s plastic increment: the root x in (0, dgamma0] of
   ///   x - |eps_hat| + r(x) = 0,  r(x) = k(phi(x)) (-tr) + kc(phi(x)),  phi(x) = asin(mu(I(x))),
