@@ -5,6 +5,7 @@
 // the rounding) they had before the separate terms existed.
 #pragma once
 
+#include "firn/svd_batch.hpp"
 #include "firn/transfer.hpp"
 
 #include <cassert>
@@ -419,6 +420,41 @@ FIRN_INLINE GradientSums<dim> gather_gradient(const Box<dim, Kernel>& box, const
   return s;
 }
 
+/// The particles of a G2P run whose return mapping is deferred to the model's clamp_batch
+/// (snow in 3-D on the fast path): collected kSvdBatch at a time, their trial F already stored.
+template <class Model>
+struct DeferredClamps {
+  std::size_t particle[kSvdBatch];
+  double* state[kSvdBatch];
+  int count = 0;
+
+  /// The batch's clamp (padded with identities, which stay as they are), F stored back, the
+  /// particles whose state changed counted as yielded.
+  void flush(const Model& model, double* F_all, G2PReport& report) {
+    if (count == 0) return;
+    Mat<3> F[kSvdBatch];
+    double before[kSvdBatch], padding[kSvdBatch];
+    double* s[kSvdBatch];
+    for (int l = 0; l < kSvdBatch; ++l) {
+      if (l < count) {
+        F[l] = Eigen::Map<const Mat<3>>(F_all + 9 * particle[l]);
+        s[l] = state[l];
+        before[l] = *state[l];
+      } else {
+        F[l].setIdentity();
+        padding[l] = 1;
+        s[l] = &padding[l];
+      }
+    }
+    model.clamp_batch(F, s);
+    for (int l = 0; l < count; ++l) {
+      Eigen::Map<Mat<3>>(F_all + 9 * particle[l]) = F[l];
+      report.yielded += *state[l] != before[l];
+    }
+    count = 0;
+  }
+};
+
 /// G2P of particles [begin, end). `fast`: the SIMD gathers (gather_mls, gather_gradient) and,
 /// for MLS in 3-D, the SIMD F update and stores (mls_update_store); otherwise (the reference)
 /// the scalar loops, one node and one component at a time.
@@ -439,6 +475,9 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
     if (open_faces & (1u << (2 * d))) clamp_lower[d] = -std::numeric_limits<double>::infinity();
     if (open_faces & (1u << (2 * d + 1))) clamp_upper[d] = std::numeric_limits<double>::infinity();
   }
+  // 3-D snow on the fast path: the clamps batched (DeferredClamps), not one SVD per particle.
+  constexpr bool batched_clamp = fast && dim == 3 && detail::has_batched_clamp<Model, dim>::value;
+  [[maybe_unused]] DeferredClamps<Model> deferred;
   for (std::size_t p = begin; p < end; ++p) {
     const Eigen::Map<const Vec<dim>> x(&P.x[dim * p]), v(&P.v[dim * p]);
 
@@ -525,7 +564,14 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
     }
     Vec<dim> v_new = v_grid;
     if constexpr (scheme == Transfer::flip) v_new = flip_blend * (Vec<dim>(v) + v_grid - v_old) + (1 - flip_blend) * v_grid;
-    if constexpr (detail::has_state<Model>::value) {
+    if constexpr (batched_clamp) {
+      // Inside the bounds: nothing to do; else the clamp waits for a batch (below, after F is
+      // stored), and the checks look at the trial F, which the clamp keeps finite and J > 0.
+      if (!model.within_bounds(F_new)) {
+        deferred.particle[deferred.count] = p;
+        deferred.state[deferred.count++] = &P.model_state(p)[0];
+      }
+    } else if constexpr (detail::has_state<Model>::value) {
       // A return mapping that yields changes the plastic state (its first slot): counted.
       const StateOut state = P.model_state(p);
       const double plastic = state[0];
@@ -570,7 +616,10 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
     } else if constexpr (detail::has_project<Model, dim>::value || detail::has_timed_project<Model, dim>::value) {
       for (int k = 0; k < nm; ++k) P.F[nm * p + k] = F_new.data()[k];  // the return mapping's F
     }
+    if constexpr (batched_clamp)
+      if (deferred.count == kSvdBatch) deferred.flush(model, P.F.data(), report);
   }
+  if constexpr (batched_clamp) deferred.flush(model, P.F.data(), report);
   report.max_speed = std::sqrt(max_speed2);
 }
 

@@ -17,6 +17,7 @@
 // tolerances are in units of eps |F| (eps = 2.2e-16) and about 20x what was measured
 // (printed by the tests), so they catch a loss of a few digits, not just a wrong sign.
 #include "firn/math.hpp"
+#include "firn/svd_batch.hpp"
 
 #include <gtest/gtest.h>
 
@@ -451,6 +452,54 @@ void svd_all_families(unsigned seed) {
 
 TEST(Svd, AllFamilies2D) { svd_all_families<2>(31); }
 TEST(Svd, AllFamilies3D) { svd_all_families<3>(32); }
+
+// svd3_batch (snow's clamp, 8 matrices at once) against the scalar SVD on every family of the
+// test above, plus lanes the scalar path takes (zero, huge, tiny, not finite): the same U, V and
+// sigma to 1e-13 relative to |F| (both are a few ulp of the scalar Jacobi; vector code may fuse
+// other multiply-adds), and a matrix's result bitwise the same whatever its neighbours.
+TEST(SvdBatch, MatchesScalar3D) {
+  std::vector<Mat<3>> all;
+  for (const auto& [name, Fs] : svd_families<3>(40)) all.insert(all.end(), Fs.begin(), Fs.end());
+  all.push_back(Mat<3>::Zero());
+  all.push_back(Mat<3>::Identity());
+  all.push_back(1e120 * Mat<3>::Identity());
+  all.push_back(Mat<3>(1e-120 * Mat<3>::Identity()));
+  Mat<3> nan = Mat<3>::Identity();
+  nan(1, 2) = std::numeric_limits<double>::quiet_NaN();
+  all.push_back(nan);
+  while (all.size() % firn::kSvdBatch) all.push_back(Mat<3>::Identity());
+  double worst = 0;
+  std::vector<firn::SVD<3>> batched(all.size());
+  for (std::size_t i = 0; i < all.size(); i += firn::kSvdBatch) firn::svd3_batch(&all[i], &batched[i]);
+  for (std::size_t i = 0; i < all.size(); ++i) {
+    const Mat<3>& F = all[i];
+    const firn::SVD<3> ref = firn::svd_rotations<3>(F), &b = batched[i];
+    if (!F.allFinite()) {
+      EXPECT_FALSE(b.sigma.allFinite() && b.U.allFinite() && b.V.allFinite());
+      continue;
+    }
+    const double scale = std::max(F.norm(), std::numeric_limits<double>::min());
+    const double err = std::max({(b.sigma - ref.sigma).norm() / scale, (b.U - ref.U).norm(), (b.V - ref.V).norm()});
+    // Repeated singular values leave U and V free within their subspace: compare the
+    // reconstruction and the singular values there instead.
+    const double rec = (b.U * b.sigma.asDiagonal() * b.V.transpose() - F).norm() / scale;
+    const double measured = std::min(err, std::max(rec, (b.sigma - ref.sigma).norm() / scale));
+    EXPECT_LT(measured, 1e-13) << "F =\n" << F;
+    worst = std::max(worst, measured);
+  }
+  // Lane independence: each matrix again in another position, among other neighbours.
+  std::vector<Mat<3>> shifted(all.begin() + 3, all.end());
+  shifted.insert(shifted.end(), all.begin(), all.begin() + 3);
+  std::vector<firn::SVD<3>> again(shifted.size());
+  for (std::size_t i = 0; i < shifted.size(); i += firn::kSvdBatch) firn::svd3_batch(&shifted[i], &again[i]);
+  for (std::size_t i = 0; i < shifted.size(); ++i) {
+    const firn::SVD<3>& a = again[i];
+    const firn::SVD<3>& b = batched[(i + 3) % all.size()];
+    if (!shifted[i].allFinite()) continue;
+    EXPECT_TRUE(a.U == b.U && a.V == b.V && a.sigma == b.sigma) << "F =\n" << shifted[i];
+  }
+  std::printf("  svd3_batch vs svd3 on %zu matrices: worst %.2e\n", all.size(), worst);
+}
 
 // Well separated singular values are determined with their sign; prescribed ones come back.
 TEST(Svd, PrescribedValuesAndSign3D) {

@@ -225,6 +225,42 @@ TYPED_TEST(Dim, SnowProjectClampsAndKeepsVolume) {
   EXPECT_GT(clamped, 400);  // the test exercised the clamp
 }
 
+// Snow's batched clamp (the fast G2P's path in 3-D) gives what clamp() gives one by one, for
+// trials outside the bounds, inside them (unchanged, bitwise) and inverted (left as they are):
+// F and J_P to 1e-13 (the batched and the scalar SVD differ in the last bits).
+TEST(SnowClampBatch, MatchesClamp3D) {
+  const Snow<3> m = make_snow<3>();
+  std::mt19937 rng(57);
+  std::uniform_real_distribution<double> u(0.8, 1.2);
+  int clamped = 0, unchanged = 0;
+  for (int batch = 0; batch < 100; ++batch) {
+    Mat<3> F[firn::kSvdBatch], ref[firn::kSvdBatch], trial[firn::kSvdBatch];
+    double Jp[firn::kSvdBatch], Jp_ref[firn::kSvdBatch];
+    double* state[firn::kSvdBatch];
+    for (int l = 0; l < firn::kSvdBatch; ++l) {
+      F[l] = random_F<3>(rng, l % 4 == 0 ? 0.002 : 0.1);
+      if (batch % 10 == 0 && l == 1) F[l].col(0) *= -1;  // inverted
+      trial[l] = ref[l] = F[l];
+      Jp[l] = Jp_ref[l] = u(rng);
+      state[l] = &Jp[l];
+      if (!m.within_bounds(ref[l])) m.clamp(ref[l], Jp_ref[l]);
+    }
+    m.clamp_batch(F, state);
+    for (int l = 0; l < firn::kSvdBatch; ++l) {
+      EXPECT_LT((F[l] - ref[l]).norm(), 1e-13) << "F_ref =\n" << ref[l];
+      EXPECT_NEAR(Jp[l], Jp_ref[l], 1e-13);
+      if (m.within_bounds(trial[l]) || trial[l].determinant() <= 0) {
+        EXPECT_TRUE(F[l] == trial[l] && Jp[l] == Jp_ref[l]) << "trial =\n" << trial[l];
+        ++unchanged;
+      } else {
+        clamped += !(F[l] == trial[l]);
+      }
+    }
+  }
+  EXPECT_GT(clamped, 300);
+  EXPECT_GT(unchanged, 50);
+}
+
 // A trial F_E whose singular values are inside the bounds is elastic: F_E and J_P unchanged,
 // bitwise (project returns before touching them).
 TYPED_TEST(Dim, SnowInsideBoundsUnchanged) {

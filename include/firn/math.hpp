@@ -116,58 +116,11 @@ inline Vec<3> any_orthogonal(const Vec<3>& u) {
 /// sigma_2 = u2 . b2 carries the sign of det F.
 inline SVD<3> svd3_unscaled(const Mat<3>& F);
 
-inline SVD<3> svd3(const Mat<3>& F) {
-  // The squared column norms overflow for entries beyond ~1e150 (and lose precision in the
-  // subnormal range): far outside [1e-100, 1e100], work on F scaled by a power of two (exact).
-  const double m = F.cwiseAbs().maxCoeff();
-  if (!(m < 1e100 && m > 1e-100) && m > 0 && std::isfinite(m)) {
-    const int e = std::ilogb(m);
-    SVD<3> r = svd3_unscaled(std::ldexp(1.0, -e) * F);
-    r.sigma *= std::ldexp(1.0, e);
-    return r;
-  }
-  return svd3_unscaled(F);
-}
-
-inline SVD<3> svd3_unscaled(const Mat<3>& F) {
+/// The end of svd3_unscaled (and of svd3_batch's lanes): the columns of B = F V, mutually
+/// orthogonal after the Jacobi sweeps, sorted by decreasing norm, and U from them.
+inline SVD<3> svd3_from_orthogonal_columns(Mat<3> B, Mat<3> V) {
   constexpr double tol = 4 * std::numeric_limits<double>::epsilon();
-  constexpr int max_sweeps = 12;  // a few (3..6) are used; this bounds pathological inputs
   SVD<3> r;
-  Vec<3> b[3] = {F.col(0), F.col(1), F.col(2)};
-  Vec<3> v[3] = {Vec<3>::UnitX(), Vec<3>::UnitY(), Vec<3>::UnitZ()};
-  // One rotation of columns (p, q). The squared norms n[] are updated in closed form
-  // (|b_p'|^2 = a - t g, |b_q'|^2 = b + t g) and refreshed every sweep. The angle:
-  // t = 2 g / (d + sign(d) r), d = b - a, r = sqrt(d^2 + 4 g^2) (the smaller root of
-  // t^2 + (d / g) t - 1 = 0, |t| <= 1), and c = 1 / sqrt(1 + t^2). The rotations of a sweep
-  // depend on each other, so the SVD is latency-bound: with u = |d| + r, 1 + t^2 = 2 r / u and
-  // c = sqrt(2 r u) / (2 r), so t and 1 / (2 r) are computed beside the second square root
-  // instead of a division after it (measured: 1.2x). Inlined (always_inline: GCC kept the
-  // lambda out of line, and b[], v[] in memory): another 1.2x.
-  auto rotate = [&](int p, int q, double* n) __attribute__((always_inline)) {
-    const double a = n[p], bb = n[q], g = b[p].dot(b[q]);
-    if (!(g * g > tol * tol * (a * bb))) return false;  // orthogonal already (or zero)
-    const double d = bb - a;
-    const double r = std::sqrt(d * d + 4 * g * g), u = std::abs(d) + r;
-    const double t = std::copysign(1.0, d) * (2 * g) / u;
-    const double c = std::sqrt(2 * r * u) * (0.5 / r), sn = c * t;
-    const Vec<3> bp = b[p], vp = v[p];
-    b[p] = c * bp - sn * b[q];
-    b[q] = sn * bp + c * b[q];
-    v[p] = c * vp - sn * v[q];
-    v[q] = sn * vp + c * v[q];
-    n[p] = a - t * g;
-    n[q] = bb + t * g;
-    return true;
-  };
-  for (int sweep = 0; sweep < max_sweeps; ++sweep) {
-    double n[3] = {b[0].squaredNorm(), b[1].squaredNorm(), b[2].squaredNorm()};
-    bool rotated = rotate(0, 1, n);
-    rotated = rotate(0, 2, n) || rotated;
-    rotated = rotate(1, 2, n) || rotated;
-    if (!rotated) break;
-  }
-  Mat<3> B, V;
-  for (int i = 0; i < 3; ++i) B.col(i) = b[i], V.col(i) = v[i];
   // Sort the columns by decreasing norm. Each swap is a reflection of V: negating one of the
   // two swapped columns keeps V a rotation (the sign moves into B, whose norms are unchanged).
   Vec<3> n2(B.col(0).squaredNorm(), B.col(1).squaredNorm(), B.col(2).squaredNorm());
@@ -207,6 +160,62 @@ inline SVD<3> svd3_unscaled(const Mat<3>& F) {
   const double s2 = u2.dot(B.col(2));
   r.sigma << s0, s1, std::copysign(std::min(std::abs(s2), s1), s2);
   return r;
+}
+
+
+
+inline SVD<3> svd3(const Mat<3>& F) {
+  // The squared column norms overflow for entries beyond ~1e150 (and lose precision in the
+  // subnormal range): far outside [1e-100, 1e100], work on F scaled by a power of two (exact).
+  const double m = F.cwiseAbs().maxCoeff();
+  if (!(m < 1e100 && m > 1e-100) && m > 0 && std::isfinite(m)) {
+    const int e = std::ilogb(m);
+    SVD<3> r = svd3_unscaled(std::ldexp(1.0, -e) * F);
+    r.sigma *= std::ldexp(1.0, e);
+    return r;
+  }
+  return svd3_unscaled(F);
+}
+
+inline SVD<3> svd3_unscaled(const Mat<3>& F) {
+  constexpr double tol = 4 * std::numeric_limits<double>::epsilon();
+  constexpr int max_sweeps = 12;  // a few (3..6) are used; this bounds pathological inputs
+  Vec<3> b[3] = {F.col(0), F.col(1), F.col(2)};
+  Vec<3> v[3] = {Vec<3>::UnitX(), Vec<3>::UnitY(), Vec<3>::UnitZ()};
+  // One rotation of columns (p, q). The squared norms n[] are updated in closed form
+  // (|b_p'|^2 = a - t g, |b_q'|^2 = b + t g) and refreshed every sweep. The angle:
+  // t = 2 g / (d + sign(d) r), d = b - a, r = sqrt(d^2 + 4 g^2) (the smaller root of
+  // t^2 + (d / g) t - 1 = 0, |t| <= 1), and c = 1 / sqrt(1 + t^2). The rotations of a sweep
+  // depend on each other, so the SVD is latency-bound: with u = |d| + r, 1 + t^2 = 2 r / u and
+  // c = sqrt(2 r u) / (2 r), so t and 1 / (2 r) are computed beside the second square root
+  // instead of a division after it (measured: 1.2x). Inlined (always_inline: GCC kept the
+  // lambda out of line, and b[], v[] in memory): another 1.2x.
+  auto rotate = [&](int p, int q, double* n) __attribute__((always_inline)) {
+    const double a = n[p], bb = n[q], g = b[p].dot(b[q]);
+    if (!(g * g > tol * tol * (a * bb))) return false;  // orthogonal already (or zero)
+    const double d = bb - a;
+    const double r = std::sqrt(d * d + 4 * g * g), u = std::abs(d) + r;
+    const double t = std::copysign(1.0, d) * (2 * g) / u;
+    const double c = std::sqrt(2 * r * u) * (0.5 / r), sn = c * t;
+    const Vec<3> bp = b[p], vp = v[p];
+    b[p] = c * bp - sn * b[q];
+    b[q] = sn * bp + c * b[q];
+    v[p] = c * vp - sn * v[q];
+    v[q] = sn * vp + c * v[q];
+    n[p] = a - t * g;
+    n[q] = bb + t * g;
+    return true;
+  };
+  for (int sweep = 0; sweep < max_sweeps; ++sweep) {
+    double n[3] = {b[0].squaredNorm(), b[1].squaredNorm(), b[2].squaredNorm()};
+    bool rotated = rotate(0, 1, n);
+    rotated = rotate(0, 2, n) || rotated;
+    rotated = rotate(1, 2, n) || rotated;
+    if (!rotated) break;
+  }
+  Mat<3> B, V;
+  for (int i = 0; i < 3; ++i) B.col(i) = b[i], V.col(i) = v[i];
+  return svd3_from_orthogonal_columns(B, V);
 }
 
 /// 2x2 SVD in closed form, no trigonometry. The polar rotation R of F (maximising tr(R^T F))

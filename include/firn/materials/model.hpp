@@ -22,6 +22,11 @@
 //   void project(Mat& F, StateOut) const;          return mapping after the F update, or
 //   void project(Mat& F, StateOut, double dt) const;  the same for a rate-dependent mapping
 //                                                  (dt: the step's length; mu(I) sand)
+// optionally, with project(F, StateOut), a 3-D batch of its cold path (snow's clamp):
+//   bool within_bounds(const Mat& F) const;        true: project() would leave F as it is
+//   void clamp_batch(Mat* F, double* const* s0) const;  project() of kSvdBatch F at once (s0[l]:
+//                                                  the first state slot of F[l]), the particles'
+//                                                  health checked on the trial F (see Snow)
 // and only if it has per-particle state (plastic models):
 //   int state_width() const;                       doubles of state per particle
 //   void initial_state(double* s) const;           their values at creation
@@ -106,6 +111,14 @@ struct has_timed_project : std::false_type {};
 template <class M, int dim>
 struct has_timed_project<
     M, dim, std::void_t<decltype(std::declval<const M&>().project(std::declval<Mat<dim>&>(), StateOut(), 0.0))>>
+    : std::true_type {};
+template <class M, int dim, class = void>
+struct has_batched_clamp : std::false_type {};
+template <class M, int dim>
+struct has_batched_clamp<
+    M, dim,
+    std::void_t<decltype(std::declval<const M&>().within_bounds(std::declval<const Mat<dim>&>())),
+                decltype(std::declval<const M&>().clamp_batch(std::declval<Mat<dim>*>(), std::declval<double* const*>()))>>
     : std::true_type {};
 }  // namespace detail
 

@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "firn/materials/model.hpp"
+#include "firn/svd_batch.hpp"
 
 namespace firn {
 
@@ -80,16 +81,31 @@ struct Snow {
   /// Return mapping: F = trial F_E on entry, the clamped F_E on exit; J_P *= J_E,trial / J_E,new.
   /// A trial F_E already inside the bounds is left bitwise unchanged (and so is J_P).
   /// The SVD is computed only when a singular value may be outside the bounds: the test
-  /// singular_values_within() on F^T F costs a few dozen flops and is exact up to round-off, so
+  /// within_bounds() on F^T F costs a few dozen flops and is exact up to round-off, so
   /// most particle-steps (elastic snow) skip the SVD.
   void project(Mat<dim>& F, StateOut s) const {
-    if (singular_values_within<dim>(F, 1 - theta_c, 1 + theta_s)) return;
+    if (within_bounds(F)) return;
     clamp(F, s[0]);
   }
+  /// True when every singular value of F is inside the bounds: project() leaves F as it is.
+  bool within_bounds(const Mat<dim>& F) const { return singular_values_within<dim>(F, 1 - theta_c, 1 + theta_s); }
 
   /// The clamp itself, out of line: the cold path of project().
-  [[gnu::noinline]] void clamp(Mat<dim>& F, double& J_P) const {
-    SVD<dim> s = svd_rotations<dim>(F);
+  [[gnu::noinline]] void clamp(Mat<dim>& F, double& J_P) const { clamp_with(svd_rotations<dim>(F), F, J_P); }
+
+  /// clamp() of kSvdBatch trial F_E at once (3-D: svd3_batch), the same per matrix; J_P[l] the
+  /// state of F[l]. The fast G2P defers the particles that fail within_bounds() to it (a batch
+  /// costs about what two scalar SVDs do). It may check their health (finite, J > 0) on the
+  /// trial F: the clamp keeps both (an inverted trial is left as it is).
+  void clamp_batch(Mat<dim>* F, double* const* J_P) const {
+    static_assert(dim == 3, "clamp_batch: 3-D (the 2-D SVD is closed form)");
+    SVD<dim> s[kSvdBatch];
+    svd3_batch(F, s);
+    for (int l = 0; l < kSvdBatch; ++l) clamp_with(s[l], F[l], *J_P[l]);
+  }
+
+  /// The clamp on the SVD s of F.
+  void clamp_with(SVD<dim> s, Mat<dim>& F, double& J_P) const {
     if (!(s.sigma(dim - 1) > 0)) return;  // inverted / degenerate trial: let the caller flag it
     const double lo = 1 - theta_c, hi = 1 + theta_s;
     bool inside = true;
