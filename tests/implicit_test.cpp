@@ -252,6 +252,63 @@ TEST(ImplicitTaylor, NeoHookeanAPIC3D) { taylor_test<3>("neo_hookean", {}, Trans
 
 namespace {
 
+// The block-Jacobi preconditioner's blocks are the Hessian's diagonal blocks: for unit vectors
+// e on sample nodes with mass (one node at a time, on each rank in turn), the preconditioner
+// applied to H e gives back e on that node (B_k^-1 (H e)_k = B_k^-1 B_k e_i), and the diagonal
+// (-implicit_pc_type jacobi) is (H e)_k,i. With and without the PSD projection, for the elastic,
+// snow and sand models, constrained nodes included. Tolerance 1e-10 (one 2x2 inverse of a block
+// whose condition number is below 1e3 here); a block off by a factor or a missing term fails.
+TEST(ImplicitPreconditioner, BlocksAreTheHessiansDiagonalBlocks) {
+  for (const char* model : {"neo_hookean", "snow", "drucker_prager"}) {
+    ::Setup<2> s({std::string("materials.m.model=\"") + model + "\""}, 2e-3);
+    ImplicitProblem<2>& P = s.problem;
+    ::Vec v = P.create_vector(), e, He, z, d;
+    FIRN_PETSC(VecDuplicate(v, &e));
+    FIRN_PETSC(VecDuplicate(v, &He));
+    FIRN_PETSC(VecDuplicate(v, &z));
+    FIRN_PETSC(VecDuplicate(v, &d));
+    P.initial_guess(v);
+    std::vector<PetscInt> massive;
+    for (PetscInt k = 0; k < PetscInt(s.mass.size()); ++k)
+      if (s.mass[k] > 0) massive.push_back(k);
+    const int size = test::world_size(), rank = test::world_rank();
+    int checked = 0;
+    for (bool psd : {false, true}) {
+      P.linearize(v, psd);
+      P.diagonal(d);
+      for (int probe = 0; probe < 8 * size; ++probe) {
+        const bool mine = probe % size == rank && !massive.empty();
+        const PetscInt k = mine ? massive[(probe / size * 7919) % massive.size()] : -1;
+        const int i = probe / size % 2;
+        FIRN_PETSC(VecZeroEntries(e));
+        if (mine) {
+          double* a = nullptr;
+          FIRN_PETSC(VecGetArray(e, &a));
+          a[2 * k + i] = 1;
+          FIRN_PETSC(VecRestoreArray(e, &a));
+        }
+        P.hessian(e, He);
+        P.precondition(He, z);
+        if (!mine) continue;
+        const double *hz = nullptr, *zz = nullptr, *dd = nullptr;
+        FIRN_PETSC(VecGetArrayRead(He, &hz));
+        FIRN_PETSC(VecGetArrayRead(z, &zz));
+        FIRN_PETSC(VecGetArrayRead(d, &dd));
+        const double scale = std::abs(hz[2 * k + i]);
+        EXPECT_NEAR(zz[2 * k + i], 1.0, 1e-10) << model << " node " << k << " component " << i;
+        EXPECT_NEAR(zz[2 * k + 1 - i], 0.0, 1e-10) << model << " node " << k << " component " << i;
+        EXPECT_NEAR(dd[2 * k + i], hz[2 * k + i], 1e-10 * scale) << model << " node " << k;
+        FIRN_PETSC(VecRestoreArrayRead(He, &hz));
+        FIRN_PETSC(VecRestoreArrayRead(z, &zz));
+        FIRN_PETSC(VecRestoreArrayRead(d, &dd));
+        ++checked;
+      }
+    }
+    EXPECT_GE(checked, 8) << model;
+    for (::Vec* x : {&v, &e, &He, &z, &d}) VecDestroy(x);
+  }
+}
+
 // --- Whole steps --------------------------------------------------------------------------------
 
 // 1 rank against 2, 3 and 4: the same Newton and Krylov iterations per step within +-1, and

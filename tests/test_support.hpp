@@ -14,11 +14,16 @@
 
 namespace firn::test {
 
-/// Rank in PETSC_COMM_WORLD, and a sum over it: the tests' two one-line collectives.
+/// Rank in PETSC_COMM_WORLD, its size, and a sum over it: the tests' one-line collectives.
 inline int world_rank() {
   int r = 0;
   MPI_Comm_rank(PETSC_COMM_WORLD, &r);
   return r;
+}
+inline int world_size() {
+  int n = 1;
+  MPI_Comm_size(PETSC_COMM_WORLD, &n);
+  return n;
 }
 
 inline double allsum(double x) {
