@@ -146,6 +146,14 @@ struct has_split_kirchhoff<Model, dim,
                            std::void_t<decltype(std::declval<const Model&>().kirchhoff_scalar(std::declval<const Mat<dim>&>()))>>
     : std::true_type {};
 
+template <class Model, int dim, class = void>
+struct has_batched_kirchhoff : std::false_type {};
+template <class Model, int dim>
+struct has_batched_kirchhoff<Model, dim,
+                             std::void_t<decltype(std::declval<const Model&>().kirchhoff_batch(
+                                 std::declval<const Mat<dim>*>(), std::declval<const double*>(), std::declval<Mat<dim>*>()))>>
+    : std::true_type {};
+
 /// The matrix a force P2G scatters for particle p: the given stress (the implicit update's
 /// P(F) F_n^T or its differential, P2GForce::stress) or the model's Kirchhoff stress at F.
 template <P2GTerms terms, int dim, class Model, class MatF, class MatC>
@@ -176,13 +184,31 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
   // particles before their stencil loops: every SIMD register is caller-saved, and with the
   // call inside, GCC spilled F (16 stores and loads) around it. Measured: see bench/README.md.
   constexpr bool split = with_force && has_split_kirchhoff<Model, dim>::value;
+  // 3-D snow: the stresses of a block computed kSvdBatch at a time (kirchhoff_batch) before
+  // their stencil loops, the padding lanes identities.
+  constexpr bool batched = with_force && dim == 3 && has_batched_kirchhoff<Model, dim>::value;
   constexpr std::size_t block = 32;
+  static_assert(block % kSvdBatch == 0);
   [[maybe_unused]] double scalars[block];
+  [[maybe_unused]] Mat<dim> taus[batched ? block : 1];
   for (std::size_t p = begin; p < end; ++p) {
     if constexpr (split) {
       if ((p - begin) % block == 0 && !force.stress)
         for (std::size_t q = p; q < std::min(end, p + block); ++q)
           scalars[q - p] = model.kirchhoff_scalar(Eigen::Map<const Mat<dim>>(&Fs[nm * q]));
+    }
+    if constexpr (batched) {
+      if ((p - begin) % block == 0 && !force.stress)
+        for (std::size_t q0 = p; q0 < std::min(end, p + block); q0 += kSvdBatch) {
+          Mat<dim> Fb[kSvdBatch];
+          double Jp[kSvdBatch];
+          for (std::size_t l = 0; l < std::size_t(kSvdBatch); ++l) {
+            const bool real = q0 + l < end;
+            Fb[l] = real ? Mat<dim>(Eigen::Map<const Mat<dim>>(&Fs[nm * (q0 + l)])) : Mat<dim>::Identity();
+            Jp[l] = real ? P.model_state(q0 + l)[0] : 1.0;
+          }
+          model.kirchhoff_batch(Fb, Jp, &taus[q0 - p]);
+        }
     }
     // The stress first: it may call log/exp (models without the split), and every SIMD register
     // is caller-saved, so the stencil weights are computed after it rather than spilled around
@@ -192,6 +218,8 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
     if constexpr (split) {
       tau = force.stress ? force_matrix<terms, dim>(model, force, F, C, P.model_state(p), p)
                          : model.kirchhoff_from(F, scalars[(p - begin) % block]);
+    } else if constexpr (batched) {
+      tau = force.stress ? force_matrix<terms, dim>(model, force, F, C, P.model_state(p), p) : taus[(p - begin) % block];
     } else if constexpr (with_force) {
       tau = force_matrix<terms, dim>(model, force, F, C, P.model_state(p), p);
     }

@@ -501,6 +501,44 @@ TEST(SvdBatch, MatchesScalar3D) {
   std::printf("  svd3_batch vs svd3 on %zu matrices: worst %.2e\n", all.size(), worst);
 }
 
+// polar_batch (snow's stress, 8 rotations at once) against polar_rotation, on either side of the
+// Newton-Schulz region (|F^T F - I| < 0.3), at tiny strains (the linear last step), for exact
+// rotations and for inverted F (the SVD's path): to 100 eps, and bitwise the same whatever the
+// neighbours in the batch.
+TEST(PolarBatch, MatchesPolarRotation3D) {
+  std::mt19937 rng(41);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::vector<Mat<3>> all;
+  for (int i = 0; i < 4000; ++i) {
+    const double amp = i % 4 == 0 ? 1e-9 * u(rng) : (i % 4 == 1 ? 0.05 * u(rng) : 0.3 * u(rng));
+    Vec<3> sigma;
+    for (int k = 0; k < 3; ++k) sigma(k) = 1 + amp * (2 * u(rng) - 1);
+    if (i % 50 == 7) sigma(2) = -sigma(2);  // inverted
+    all.push_back(with_singular<3>(rng, sigma));
+  }
+  auto run = [](const std::vector<Mat<3>>& Fs) {
+    std::vector<Mat<3>> R(Fs.size());
+    for (std::size_t i = 0; i < Fs.size(); i += firn::kSvdBatch) {
+      double det[firn::kSvdBatch];
+      for (int l = 0; l < firn::kSvdBatch; ++l) det[l] = Fs[i + l].determinant();
+      firn::polar_batch(&Fs[i], det, &R[i]);
+    }
+    return R;
+  };
+  const std::vector<Mat<3>> R = run(all);
+  double worst = 0;
+  for (std::size_t i = 0; i < all.size(); ++i) {
+    const double err = (R[i] - firn::polar_rotation<3>(all[i])).norm();
+    worst = std::max(worst, err / kEps);
+    EXPECT_LT(err, 100 * kEps) << "F =\n" << all[i];
+  }
+  std::vector<Mat<3>> shifted(all.begin() + 5, all.end());
+  shifted.insert(shifted.end(), all.begin(), all.begin() + 5);
+  const std::vector<Mat<3>> again = run(shifted);
+  for (std::size_t i = 0; i < shifted.size(); ++i) EXPECT_TRUE(again[i] == R[(i + 5) % all.size()]);
+  std::printf("  polar_batch vs polar_rotation: worst %.1f eps\n", worst);
+}
+
 // Well separated singular values are determined with their sign; prescribed ones come back.
 TEST(Svd, PrescribedValuesAndSign3D) {
   std::mt19937 rng(33);

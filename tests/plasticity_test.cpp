@@ -261,6 +261,27 @@ TEST(SnowClampBatch, MatchesClamp3D) {
   EXPECT_GT(unchanged, 50);
 }
 
+// Snow's batched stress (the fast P2G's in 3-D) is kirchhoff() particle by particle: hardened
+// and not, compressed and stretched, to 1e-13 of the modulus.
+TEST(SnowKirchhoffBatch, MatchesKirchhoff3D) {
+  const Snow<3> m = make_snow<3>();
+  std::mt19937 rng(58);
+  std::uniform_real_distribution<double> u(0.6, 1.0);
+  const double modulus = m.lambda0 + 2 * m.mu0;
+  for (int batch = 0; batch < 100; ++batch) {
+    Mat<3> F[firn::kSvdBatch], tau[firn::kSvdBatch];
+    double Jp[firn::kSvdBatch];
+    for (int l = 0; l < firn::kSvdBatch; ++l) {
+      F[l] = random_F<3>(rng, l % 2 ? 0.02 : 0.2);
+      Jp[l] = l % 3 ? u(rng) : 1.0;
+    }
+    m.kirchhoff_batch(F, Jp, tau);
+    for (int l = 0; l < firn::kSvdBatch; ++l)
+      EXPECT_LT((tau[l] - m.kirchhoff(F[l], Mat<3>::Zero(), Jp[l])).norm(), 1e-13 * modulus * m.hardening_factor(Jp[l]))
+          << "F =\n" << F[l];
+  }
+}
+
 // A trial F_E whose singular values are inside the bounds is elastic: F_E and J_P unchanged,
 // bitwise (project returns before touching them).
 TYPED_TEST(Dim, SnowInsideBoundsUnchanged) {

@@ -2,7 +2,8 @@
 // Eigen arrays with one matrix per lane (Eigen's packets: one AVX-512 register holds the same
 // entry of 8 matrices). The scalar SVD is latency-bound (each plane rotation waits for the one
 // before), so 8 independent ones side by side cost little more than one. Used by snow's clamp,
-// the cold path that most particle-steps of compacting snow take.
+// the cold path that most particle-steps of compacting snow take, and (polar_batch) by its
+// stress, which every particle-step needs.
 #pragma once
 
 #include <Eigen/Dense>
@@ -73,6 +74,56 @@ inline void svd3_batch(const Mat<3>* F, SVD<3>* out) {
     for (int c = 0; c < 3; ++c)
       for (int r = 0; r < 3; ++r) B(r, c) = b[c][r][l], V(r, c) = v[c][r][l];
     out[l] = detail::svd3_from_orthogonal_columns(B, V);
+  }
+}
+
+/// R[l] = polar_rotation<3>(F[l], det[l]) for l < kSvdBatch: detail::polar_newton_schulz on the
+/// lanes, each lane the scalar iteration's own steps (a lane that has taken its last step keeps
+/// its value while the others go on), so its result does not depend on its neighbours. Lanes
+/// outside the iteration's region (det <= 0, |F^T F - I| >= 0.3) take the scalar path (the SVD).
+inline void polar_batch(const Mat<3>* F, const double* det, Mat<3>* R) {
+  using Lanes = Eigen::Array<double, kSvdBatch, 1>;
+  using Mask = Eigen::Array<bool, kSvdBatch, 1>;
+  Lanes x[3][3];  // [column][row]
+  for (int l = 0; l < kSvdBatch; ++l)
+    for (int c = 0; c < 3; ++c)
+      for (int r = 0; r < 3; ++r) x[c][r][l] = F[l](r, c);
+  auto dot = [](const Lanes* a, const Lanes* b) { return Lanes(a[0] * b[0] + a[1] * b[1] + a[2] * b[2]); };
+  Mask done = Mask::Constant(false), outside = Mask::Constant(false);
+  for (int l = 0; l < kSvdBatch; ++l) outside[l] = !(det[l] > 0);
+  for (int it = 0; it < 8 && !(done || outside).all(); ++it) {
+    const Lanes d00 = dot(x[0], x[0]) - 1, d11 = dot(x[1], x[1]) - 1, d22 = dot(x[2], x[2]) - 1;
+    const Lanes d01 = dot(x[0], x[1]), d02 = dot(x[0], x[2]), d12 = dot(x[1], x[2]);
+    const Lanes e = d00.abs().max(d11.abs()).max(d22.abs().max(d01.abs())).max(d02.abs().max(d12.abs()));
+    if (it == 0) outside = outside || !(e < 0.3);
+    Lanes p00 = 1 - 0.5 * d00, p11 = 1 - 0.5 * d11, p22 = 1 - 0.5 * d22;
+    Lanes p01 = -0.5 * d01, p02 = -0.5 * d02, p12 = -0.5 * d12;
+    const Mask cubic = !(e < 1.5e-8);  // the scalar step adds the quadratic term unless e is tiny
+    constexpr double k = 3.0 / 8.0;
+    p00 += cubic.select(k * (d00 * d00 + d01 * d01 + d02 * d02), 0.0);
+    p11 += cubic.select(k * (d01 * d01 + d11 * d11 + d12 * d12), 0.0);
+    p22 += cubic.select(k * (d02 * d02 + d12 * d12 + d22 * d22), 0.0);
+    p01 += cubic.select(k * (d00 * d01 + d01 * d11 + d02 * d12), 0.0);
+    p02 += cubic.select(k * (d00 * d02 + d01 * d12 + d02 * d22), 0.0);
+    p12 += cubic.select(k * (d01 * d02 + d11 * d12 + d12 * d22), 0.0);
+    const Mask step = !(done || outside);
+    for (int r = 0; r < 3; ++r) {
+      const Lanes y0 = p00 * x[0][r] + p01 * x[1][r] + p02 * x[2][r];
+      const Lanes y1 = p01 * x[0][r] + p11 * x[1][r] + p12 * x[2][r];
+      const Lanes y2 = p02 * x[0][r] + p12 * x[1][r] + p22 * x[2][r];
+      x[0][r] = step.select(y0, x[0][r]);
+      x[1][r] = step.select(y1, x[1][r]);
+      x[2][r] = step.select(y2, x[2][r]);
+    }
+    done = done || (step && e < 4e-6);  // that was the lane's last step
+  }
+  for (int l = 0; l < kSvdBatch; ++l) {
+    if (outside[l] || !done[l]) {
+      R[l] = polar_rotation<3>(F[l], det[l]);
+      continue;
+    }
+    for (int c = 0; c < 3; ++c)
+      for (int r = 0; r < 3; ++r) R[l](r, c) = x[c][r][l];
   }
 }
 

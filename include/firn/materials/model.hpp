@@ -27,6 +27,8 @@
 //   void clamp_batch(Mat* F, double* const* s0) const;  project() of kSvdBatch F at once (s0[l]:
 //                                                  the first state slot of F[l]), the particles'
 //                                                  health checked on the trial F (see Snow)
+//   void kirchhoff_batch(const Mat* F, const double* s0, Mat* tau) const;  kirchhoff() of
+//                                                  kSvdBatch particles at once (the MLS P2G)
 // and only if it has per-particle state (plastic models):
 //   int state_width() const;                       doubles of state per particle
 //   void initial_state(double* s) const;           their values at creation

@@ -70,9 +70,24 @@ struct Snow {
   }
 
   Mat<dim> kirchhoff(const Mat<dim>& F, const Mat<dim>& /*grad_v*/, StateIn s) const {
-    const double h = hardening_factor(s[0]);
     const double J = F.determinant();
-    const Mat<dim> R = polar_rotation<dim>(F, J);
+    return stress_from(F, polar_rotation<dim>(F, J), J, s[0]);
+  }
+
+  /// kirchhoff() of kSvdBatch particles at once (3-D: the polar rotations by polar_batch), the
+  /// same per particle; J_P[l] the state of F[l]. The fast P2G computes a block's stresses with
+  /// it before their stencil loops.
+  void kirchhoff_batch(const Mat<dim>* F, const double* J_P, Mat<dim>* tau) const {
+    static_assert(dim == 3, "kirchhoff_batch: 3-D (the 2-D polar rotation is closed form)");
+    double J[kSvdBatch];
+    Mat<dim> R[kSvdBatch];
+    for (int l = 0; l < kSvdBatch; ++l) J[l] = F[l].determinant();
+    polar_batch(F, J, R);
+    for (int l = 0; l < kSvdBatch; ++l) tau[l] = stress_from(F[l], R[l], J[l], J_P[l]);
+  }
+  /// tau from F, its polar rotation R and J = det F, at J_P.
+  Mat<dim> stress_from(const Mat<dim>& F, const Mat<dim>& R, double J, double J_P) const {
+    const double h = hardening_factor(J_P);
     Mat<dim> tau = (2 * mu0 * h) * symmetric_abt<dim>(F - R, F);  // (F - R) F^T = R (S - I) S R^T
     tau.diagonal().array() += lambda0 * h * (J - 1) * J;
     return tau;
