@@ -653,14 +653,13 @@ TEST(LogSpdModerate, MatchesSvd3D) {
       continue;
     }
     ++taken;
-    const double scale = 1;  // see above
-    const double err = (L - reference).norm() / scale;
+    const double err = (L - reference).norm();  // absolute (see above)
     worst = std::max(worst, err / kEps);
     EXPECT_LT(err, 50 * kEps) << "log sigma " << log_sigma.transpose();
     EXPECT_TRUE(L == L.transpose());
     Mat<3> half;
     ASSERT_TRUE(firn::log_spd_moderate(B, half, 0.5));
-    EXPECT_LT((half - 0.5 * L).norm(), 4 * kEps * scale);
+    EXPECT_LT((half - 0.5 * L).norm(), 4 * kEps);
   }
   EXPECT_GT(taken, 2000);
   EXPECT_GT(declined, 200);

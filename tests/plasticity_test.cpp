@@ -522,9 +522,9 @@ TEST(DruckerPragerSpatial, MatchesPrincipal3D) {
       EXPECT_LT((Fs - Fp).norm(), 1e-13 * F0.norm()) << "variant " << variant << ", F0 =\n" << F0;
       EXPECT_NEAR(ps, pp, 1e-13);
       EXPECT_NEAR(gs, gp, 1e-13);
-      EXPECT_LT((m.kirchhoff(F0, Mat<3>::Zero(), plastic0) - firn::svd_rotations<3>(F0).U *
-                 m.principal_kirchhoff(Vec<3>(firn::svd_rotations<3>(F0).sigma.array().log())).asDiagonal() *
-                 firn::svd_rotations<3>(F0).U.transpose()).norm(), 1e-13 * modulus);
+      const firn::SVD<3> svd = firn::svd_rotations<3>(F0);  // the stress on the SVD's strain
+      const Mat<3> tau_svd = svd.U * m.principal_kirchhoff(Vec<3>(svd.sigma.array().log())).asDiagonal() * svd.U.transpose();
+      EXPECT_LT((m.kirchhoff(F0, Mat<3>::Zero(), plastic0) - tau_svd).norm(), 1e-13 * modulus);
       const bool same_volume = std::abs(std::log(Fp.determinant()) - std::log(F0.determinant())) < 1e-12;
       if (Fp == F0) ++kinds[0];
       else if (gain0 > 0 && pp == plastic0) ++kinds[1];
