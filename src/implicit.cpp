@@ -75,6 +75,8 @@ void ImplicitProblem<dim>::begin_step(const StepInputs<dim>& in) {
   const std::size_t n = in.particles.size();
   stress_.resize(dim * dim * n);
   tangents_.resize(implicit::tangent_width<dim> * n);
+  frozen_.resize(implicit::flow_stride * n);
+  flow_frozen_ = false;
   const PetscInt nodes = grid_.owned().count();
   const int dof = grid_.dof();
   mass_.assign(nodes, 0.0);
@@ -194,6 +196,22 @@ void ImplicitProblem<dim>::initial_guess(::Vec v) const {
 }
 
 template <int dim>
+implicit::ParticleLoop<dim> ImplicitProblem<dim>::particle_loop() const {
+  const StepInputs<dim>& in = *in_;
+  return {in.particles, in.materials, in.transfer.scheme, grid_, dt_, flow_frozen_ ? frozen_.data() : nullptr};
+}
+
+template <int dim>
+bool ImplicitProblem<dim>::freeze(::Vec v) {
+  const implicit::ParticleLoop<dim> loop = particle_loop();
+  int any = implicit::freeze(loop, spread(v), frozen_.data()) ? 1 : 0;
+  grid_.end_g2p();
+  FIRN_MPI(MPI_Allreduce(MPI_IN_PLACE, &any, 1, MPI_INT, MPI_MAX, grid_.comm()));
+  flow_frozen_ = any != 0;
+  return flow_frozen_;
+}
+
+template <int dim>
 const double* ImplicitProblem<dim>::spread(::Vec v, bool free_part) {
   const int dof = grid_.dof();
   double* owned = grid_.owned_array();
@@ -224,7 +242,7 @@ double ImplicitProblem<dim>::energy(::Vec v) {
   static const PetscLogEvent event = register_log_event("FirnImplicitEnergy");
   LogScope scope(event);
   const StepInputs<dim>& in = *in_;
-  const implicit::ParticleLoop<dim> loop{in.particles, in.materials, in.transfer.scheme, grid_, dt_};
+  const implicit::ParticleLoop<dim> loop = particle_loop();
   double e = implicit::strain_energy(loop, spread(v), nullptr);
   grid_.end_g2p();
   const double damped = 1.0 + in.damping * dt_;
@@ -246,7 +264,7 @@ void ImplicitProblem<dim>::gradient(::Vec v, ::Vec g) {
   static const PetscLogEvent event = register_log_event("FirnImplicitResidual");
   LogScope scope(event);
   const StepInputs<dim>& in = *in_;
-  const implicit::ParticleLoop<dim> loop{in.particles, in.materials, in.transfer.scheme, grid_, dt_};
+  const implicit::ParticleLoop<dim> loop = particle_loop();
   implicit::strain_energy(loop, spread(v), stress_.data());
   grid_.end_g2p();
   const double* f = scatter_stress();  // -sum_p V_p P F^nT q
@@ -274,7 +292,7 @@ void ImplicitProblem<dim>::linearize(::Vec v, bool project_psd) {
   LogScope scope(event);
   constexpr int nm = dim * dim;
   const StepInputs<dim>& in = *in_;
-  const implicit::ParticleLoop<dim> loop{in.particles, in.materials, in.transfer.scheme, grid_, dt_};
+  const implicit::ParticleLoop<dim> loop = particle_loop();
   // The tangents, and the preconditioner's blocks: m (1 + c dt) I (+ the stiffness's diagonal
   // blocks, summed over ranks).
   const bool with_blocks = spec_.preconditioner == ImplicitPreconditioner::block_jacobi;
@@ -320,7 +338,7 @@ void ImplicitProblem<dim>::hessian(::Vec u, ::Vec Hu) {
   static const PetscLogEvent event = register_log_event("FirnImplicitHessian");
   LogScope scope(event);
   const StepInputs<dim>& in = *in_;
-  const implicit::ParticleLoop<dim> loop{in.particles, in.materials, in.transfer.scheme, grid_, dt_};
+  const implicit::ParticleLoop<dim> loop = particle_loop();
   // P u into the grid (the constrained part is added back as identity below).
   implicit::tangent_stress(loop, spread(u, true), tangents_.data(), stress_.data());
   grid_.end_g2p();
@@ -423,6 +441,7 @@ class ImplicitIntegrator final : public Integrator<dim> {
     FIRN_PETSC(PCSetType(pc, PCSHELL));
     FIRN_PETSC(SNESSetConvergenceTest(snes_, converged, this, nullptr));
     FIRN_PETSC(SNESSetFromOptions(snes_));
+    FIRN_PETSC(SNESGetTolerances(snes_, nullptr, nullptr, nullptr, &max_its_, nullptr));
     // Viewers PETSc reads only when a solve ends: queried now, so that the check for unknown
     // options (src/main.cpp) accepts them.
     for (const char* name : {"-snes_converged_reason", "-snes_view", "-snes_view_pre", "-snes_view_solution",
@@ -463,16 +482,11 @@ class ImplicitIntegrator final : public Integrator<dim> {
       problem_->set_dt(dt);
       problem_->initial_guess(v_);
       SNESConvergedReason reason;
+      PetscInt its = 0;  // Newton iterations of this attempt, over its solves
       {
         LogScope scope(solve_event);
-        FIRN_PETSC(SNESSolve(snes_, nullptr, v_));
-        FIRN_PETSC(SNESGetConvergedReason(snes_, &reason));
+        solve(reason, its);
       }
-      PetscInt its = 0, lits = 0;
-      FIRN_PETSC(SNESGetIterationNumber(snes_, &its));
-      FIRN_PETSC(SNESGetLinearSolveIterations(snes_, &lits));
-      newton_ += its;
-      krylov_ += lits;
       if (reason > 0) break;
       PetscReal fnorm = 0;
       FIRN_PETSC(SNESGetFunctionNorm(snes_, &fnorm));
@@ -495,6 +509,36 @@ class ImplicitIntegrator final : public Integrator<dim> {
   }
 
  private:
+  /// One attempt's solve from v_. With a plastic flow in the solve (Drucker-Prager), the flow
+  /// is frozen at v_ and SNES minimises the step's energy with it; then it is frozen again at
+  /// the solution and solved again, implicit.flow_passes solves in all, fewer if one starts
+  /// converged (0 iterations: the frozen return mapping holds at its own solution). The frozen
+  /// cone's radius lags the pressure by one solve (a fixed point that gains about a factor 3-10
+  /// per solve, like a lagged normal force in friction): measured on the column collapse, 2
+  /// solves give the runout of 10 (tests/implicit_cli.py). The Newton iterations of all its
+  /// solves count against max_it (implicit.max_newton).
+  void solve(SNESConvergedReason& reason, PetscInt& its) {
+    const bool flow = problem_->freeze(v_);
+    for (int pass = 1;; ++pass) {
+      FIRN_PETSC(SNESSetTolerances(snes_, PETSC_DEFAULT, PETSC_DEFAULT, PETSC_DEFAULT, max_its_ - its, PETSC_DEFAULT));
+      FIRN_PETSC(SNESSolve(snes_, nullptr, v_));
+      FIRN_PETSC(SNESGetConvergedReason(snes_, &reason));
+      PetscInt n = 0, lits = 0;
+      FIRN_PETSC(SNESGetIterationNumber(snes_, &n));
+      FIRN_PETSC(SNESGetLinearSolveIterations(snes_, &lits));
+      its += n;
+      newton_ += n;
+      krylov_ += lits;
+      if (reason <= 0 || !flow || n == 0 || pass == spec_.flow_passes) break;
+      if (its >= max_its_) {
+        reason = SNES_DIVERGED_MAX_IT;
+        break;
+      }
+      problem_->freeze(v_);
+    }
+    FIRN_PETSC(SNESSetTolerances(snes_, PETSC_DEFAULT, PETSC_DEFAULT, PETSC_DEFAULT, max_its_, PETSC_DEFAULT));
+  }
+
   void rebuild(Grid<dim>& grid) {
     MatDestroy(&hessian_);
     VecDestroy(&v_);
@@ -571,6 +615,7 @@ class ImplicitIntegrator final : public Integrator<dim> {
   std::uint64_t grid_serial_ = 0;  // Grid::serial() of the grid problem_ was built for
   std::unique_ptr<ImplicitProblem<dim>> problem_;
   bool project_psd_ = true;
+  PetscInt max_its_ = 0;  // SNES max_it after the options (implicit.max_newton, -implicit_snes_max_it)
   long newton_ = 0, krylov_ = 0, retries_ = 0;
 };
 

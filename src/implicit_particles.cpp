@@ -75,7 +75,37 @@ Mat<dim> deformation(const Particles<dim>& P, std::size_t p) {
   return Eigen::Map<const Mat<dim>>(&P.F[dim * dim * p]);
 }
 
+/// f(m, s) with the model as the solve sees particle p: with its plastic flow frozen
+/// (FrozenFlow and the frozen data) where the model has one and the loop froze it, else the
+/// model at the particle's state.
+template <int dim, class Model, class F>
+FIRN_INLINE void as_solved(const ParticleLoop<dim>& loop, const Model& model, std::size_t p, F&& f) {
+  if constexpr (detail::has_implicit_flow<Model>::value) {
+    static_assert(Model::flow_width <= flow_stride);
+    if (loop.frozen) return f(FrozenFlow<Model, dim>{model}, StateIn(loop.frozen + flow_stride * p, Model::flow_width));
+  }
+  f(model, loop.particles.model_state(p));
+}
+
 }  // namespace
+
+template <int dim>
+bool freeze(const ParticleLoop<dim>& loop, const double* local, double* frozen) {
+  const Particles<dim>& P = loop.particles;
+  bool any = false;
+  for_each_particle(loop, [&](std::size_t p, const auto& model, auto&& stencil) {
+    using Model = std::decay_t<decltype(model)>;
+    if constexpr (detail::has_implicit_flow<Model>::value) {
+      const Mat<dim> Fn = deformation(P, p);
+      model.freeze_flow(Fn + loop.dt * stencil.gradient(local) * Fn, P.model_state(p), loop.dt,
+                        frozen + flow_stride * p);
+      any = true;
+    } else {
+      (void)p, (void)model, (void)stencil;
+    }
+  });
+  return any;
+}
 
 template <int dim>
 double strain_energy(const ParticleLoop<dim>& loop, const double* local, double* stress) {
@@ -91,10 +121,10 @@ double strain_energy(const ParticleLoop<dim>& loop, const double* local, double*
       if (stress) Eigen::Map<Mat<dim>>(stress + dim * dim * p).setZero();
       return;
     }
-    sum += P.volume0[p] * model.energy(F, P.model_state(p));
-    if (stress)
-      Eigen::Map<Mat<dim>>(stress + dim * dim * p) =
-          principal_tangent(model, F, P.model_state(p)).piola() * Fn.transpose();
+    as_solved(loop, model, p, [&](const auto& m, StateIn s) {
+      sum += P.volume0[p] * m.energy(F, s);
+      if (stress) Eigen::Map<Mat<dim>>(stress + dim * dim * p) = principal_tangent(m, F, s).piola() * Fn.transpose();
+    });
   });
   return inverted ? std::numeric_limits<double>::infinity() : sum;
 }
@@ -161,7 +191,8 @@ void linearize(const ParticleLoop<dim>& loop, const double* local, bool project_
   for_each_particle(loop, [&](std::size_t p, const auto& model, auto&& stencil) {
     const Mat<dim> Fn = deformation(P, p);
     const Mat<dim> F = Fn + loop.dt * stencil.gradient(local) * Fn;
-    const PrincipalTangent<dim> t = principal_tangent(model, F, P.model_state(p), project_psd);
+    PrincipalTangent<dim> t;
+    as_solved(loop, model, p, [&](const auto& m, StateIn s) { t = principal_tangent(m, F, s, project_psd); });
     const StoredTangent<dim> st{tangents + width * p};
     const Mat<dim> W = Fn * t.V;
     for (int k = 0; k < nm; ++k) st.U()[k] = t.U.data()[k], st.W()[k] = W.data()[k], st.H()[k] = t.H.data()[k];
@@ -220,6 +251,7 @@ bool viscous_stress(const ParticleLoop<dim>& loop, double* stress) {
 }
 
 #define FIRN_INSTANTIATE(dim)                                                                          \
+  template bool freeze<dim>(const ParticleLoop<dim>&, const double*, double*);                        \
   template double strain_energy<dim>(const ParticleLoop<dim>&, const double*, double*);               \
   template void linearize<dim>(const ParticleLoop<dim>&, const double*, bool, double*, double, double*); \
   template void tangent_stress<dim>(const ParticleLoop<dim>&, const double*, const double*, double*); \

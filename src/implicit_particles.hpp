@@ -22,7 +22,18 @@ struct ParticleLoop {
   Transfer scheme;
   const Grid<dim>& grid;
   double dt;
+  /// The plastic flow frozen by freeze() (flow_stride doubles per particle), or null: every
+  /// model at its elastic law (the state before any freeze, and the models without a flow).
+  const double* frozen = nullptr;
 };
+
+/// Doubles per particle of the frozen plastic flow (the largest flow_width of the models).
+constexpr int flow_stride = 4;
+
+/// Freeze, per particle of a model with a plastic flow in the solve (model.hpp, FrozenFlow),
+/// its return mapping at F_p(v) into `frozen`; true if this rank has such particles.
+template <int dim>
+bool freeze(const ParticleLoop<dim>& loop, const double* local, double* frozen);
 
 /// sum_p V_p psi(F_p(v)) over this rank's particles (+inf if a model that cannot invert gets
 /// J <= 0: the line search then backs off), and if `stress` is not null, P(F_p(v)) (F_p^n)^T

@@ -14,7 +14,7 @@ CHECK is one of:
   snowball         snow at 10x the explicit run's dt against the explicit run: conservation and
                    the distribution of Jp
   column_collapse  sand at 10x the explicit run's dt against the explicit run: conservation,
-                   runout and final height
+                   runout and final height (the sand flows inside the solve)
 The scenes: tests/scenes/implicit_block_2d.toml (a stiff block dropped on a sticky floor; see its
 header for the iteration counts), inputs/snowball.toml at 1 cm cells, and the CI-sized a = 0.5
 case of tests/column_collapse.py. Every tolerance is stated, with what was measured, at the check.
@@ -325,7 +325,9 @@ def check_column_collapse(args, work, failures):
         failures.append("the explicit run failed")
         return
     dt = explicit_dt(explicit[0])
-    cc_args.set += [IMPLICIT, f"time.dt={10 * dt!r}"]
+    # Sand's Newton solves take 6-14 iterations (median 9, at most 24 measured: the flow's kinks
+    # switch particles between the cone and its inside); 40 keeps every step at 10x.
+    cc_args.set += [IMPLICIT, f"time.dt={10 * dt!r}", "implicit.max_newton=40"]
     implicit = column_collapse.run_case(cc_args, case, os.path.join(work, "implicit"))
     if implicit is None:
         failures.append("the implicit run failed")
@@ -336,15 +338,17 @@ def check_column_collapse(args, work, failures):
     (la, ha, _), (lb, hb, _) = (column_collapse.measure(f["position"], case.dx, case.ppc) for f in (a, b))
     print(f"deposit at t = {b['time']} s (column_collapse.py's measurement), Lube 2005 runout "
           f"{column_collapse.lube_runout(case.a):.3f}:")
-    # Measured (implicit vs explicit): runout (L_inf - L0)/L0 0.270 vs 0.708 (-62 %), final
-    # height 0.471 vs 0.498 L0 (-5.4 %). Runout -70 % .. +10 %, a recorded gap: at 10x dt the
-    # implicit sand creeps, as if viscous (the front still moves 5 mm in the last 0.07 s, kinetic
-    # energy 5e-3 of the energy released). With the same dt as the explicit run the implicit
-    # runout is 0.42; the explicit one is itself not converged in dt (at 1 cm cells: 0.61, 0.54,
-    # 0.48, 0.43 at cfl 0.4, 0.2, 0.1, 0.05, against an implicit 0.38, 0.40, 0.40 at 1, 0.26 and
-    # 0.1 times the explicit dt). Final height within 10 %: the top of a low column stays put.
-    check_band("runout (L_inf - L0)/L0", (lb - case.l0) / case.l0, (la - case.l0) / case.l0, -0.70, 0.10,
-               failures, " (recorded gap)")
+    # Measured (implicit vs explicit, 2 ranks): runout (L_inf - L0)/L0 0.806 vs 0.709 (+13.7 %),
+    # final height 0.480 vs 0.498 L0 (-3.6 %), 9 Newton iterations per step. The sand flows inside
+    # the solve (DruckerPrager::freeze_flow); with the elastic law in the solve and the return
+    # mapping after it the runout was 0.270 (-62 %): the sand crept, as if viscous. The runout
+    # is sensitive to the path: the same scene gave 0.781 (+10.2 %) with one step retried at
+    # dt/2, 0.75-0.90 with implicit.flow_passes = 2, 0.778 with the fixed point in the radius
+    # solved to the tolerance. The explicit reference is itself not converged in dt (at 1 cm
+    # cells: 0.61, 0.54, 0.48, 0.43 at cfl 0.4, 0.2, 0.1, 0.05). Hence +-20 %. The floor's
+    # Coulomb friction enters the implicit step after the solve (README, [implicit]).
+    check_band("runout (L_inf - L0)/L0", (lb - case.l0) / case.l0, (la - case.l0) / case.l0, -0.20, 0.20,
+               failures)
     check_band("final height H_inf/L0", hb / case.l0, ha / case.l0, -0.10, 0.10, failures)
 
 

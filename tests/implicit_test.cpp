@@ -181,9 +181,11 @@ void expect_second_order(const std::function<double(double)>& remainder, double 
   }
 }
 
+/// `freeze`: the plastic flow frozen at v first (ImplicitProblem::freeze; Drucker-Prager), which
+/// must change the gradient there: E, its gradient and its Hessian are then the flow's.
 template <int dim = 2>
 void taylor_test(const std::string& model, std::vector<std::string> overrides, Transfer scheme = Transfer::mls,
-                 double damping = 0.0) {
+                 double damping = 0.0, bool freeze = false) {
   overrides.push_back("materials.m.model=\"" + model + "\"");
   overrides.push_back(std::string("physics.transfer=\"") + to_string(scheme) + "\"");
   Setup<dim> s(overrides, 2e-3, damping);
@@ -203,6 +205,13 @@ void taylor_test(const std::string& model, std::vector<std::string> overrides, T
   FIRN_PETSC(VecAXPY(v, 1.0, w));
   random_direction<dim>(s.sim.grid(), s.mass, 2, 1.0, u);
   P.project(u);
+  if (freeze) {
+    P.gradient(v, g1);  // the elastic law's
+    EXPECT_TRUE(P.freeze(v));
+    P.gradient(v, g0);
+    FIRN_PETSC(VecAXPY(g1, -1.0, g0));
+    EXPECT_GT(norm(g1), 1e-3 * norm(g0)) << "freezing the flow did not change the residual";
+  }
   P.gradient(v, g0);
   const double E0 = P.energy(v), slope = dot(g0, u);
   ASSERT_TRUE(std::isfinite(E0));
@@ -246,6 +255,14 @@ TEST(ImplicitTaylor, NeoHookeanFLIP) { taylor_test("neo_hookean", {}, Transfer::
 TEST(ImplicitTaylor, NeoHookean3D) { taylor_test<3>("neo_hookean", {}); }
 TEST(ImplicitTaylor, Snow3D) { taylor_test<3>("snow", {"materials.m.youngs_modulus=1.4e5"}); }
 TEST(ImplicitTaylor, DruckerPrager3D) { taylor_test<3>("drucker_prager", {}); }
+// With the plastic flow in the solve (the integrator's way), with cohesion and mu(I) too.
+TEST(ImplicitTaylor, DruckerPragerFrozenFlow) { taylor_test("drucker_prager", {}, Transfer::mls, 0.0, true); }
+TEST(ImplicitTaylor, DruckerPragerFrozenFlowCohesionMuI) {
+  taylor_test("drucker_prager", {"materials.m.cohesion=50.0", "materials.m.mu_s=0.38"}, Transfer::mls, 0.0, true);
+}
+TEST(ImplicitTaylor, DruckerPragerFrozenFlow3D) {
+  taylor_test<3>("drucker_prager", {}, Transfer::mls, 0.0, true);
+}
 TEST(ImplicitTaylor, NeoHookeanAPIC3D) { taylor_test<3>("neo_hookean", {}, Transfer::apic); }
 
 }  // namespace
@@ -314,9 +331,9 @@ TEST(ImplicitPreconditioner, BlocksAreTheHessiansDiagonalBlocks) {
 // 1 rank against 2, 3 and 4: the same Newton and Krylov iterations per step within +-1, and
 // particles within 10x the solver's tolerance (velocities: 10 x tolerance x the velocity scale
 // of the stopping test; positions: that, times the time run; F: that over dx).
-TEST(ImplicitDecomposition, SameAsOneRank) {
+void same_as_one_rank(const std::vector<std::string>& overrides) {
   const int steps = 40;
-  const Scene scene = test::scene_from(thrown_2d, {"materials.m.youngs_modulus=1e6"});
+  const Scene scene = test::scene_from(thrown_2d, overrides);
   std::vector<std::vector<double>> serial_iterations;
   std::map<std::uint64_t, test::State> serial;
   MPI_Comm self;
@@ -368,6 +385,12 @@ TEST(ImplicitDecomposition, SameAsOneRank) {
   EXPECT_LE(worst[1], dv);
   EXPECT_LE(worst[2], dF);
   EXPECT_GT(newton, steps);  // the contacts and the stress make Newton work
+}
+
+TEST(ImplicitDecomposition, SameAsOneRank) { same_as_one_rank({"materials.m.youngs_modulus=1e6"}); }
+// Sand, whose flow is inside the solve (FrozenFlow): the block flows on the floor.
+TEST(ImplicitDecomposition, SandSameAsOneRank) {
+  same_as_one_rank({"materials.m.model=\"drucker_prager\"", "materials.m.youngs_modulus=1e6"});
 }
 
 /// Total energy (kinetic + elastic; no gravity) of an elastic block spinning and squeezed in

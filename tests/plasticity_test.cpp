@@ -546,6 +546,57 @@ TEST(DruckerPragerSpatial, MatchesPrincipal3D) {
               kinds[1], kinds[2], kinds[3]);
 }
 
+// The plastic flow an implicit step solves with (DruckerPrager::freeze_flow, FrozenFlow in
+// model.hpp). At the F it was frozen at, its stress is the stress of the return-mapped F:
+// P = tau(project(F)) F^-T, on every branch, with cohesion, hardening, the volume correction and
+// mu(I) (tolerance 1e-11 of the modulus: the SVD, log and exp of a 5 % strain). Near it (F
+// moved by 2 % in a random direction, so that particles cross the frozen cone), its energy's
+// central difference is its stress and its stress's is its tangent (principal_tangent().apply):
+// to 1e-6 relative, for h = 1e-6 (the differences' error h^2, the rounding 1e-16 / h).
+TYPED_TEST(Dim, DruckerPragerFrozenFlowIsTheReturnMapping) {
+  constexpr int d = TypeParam::value;
+  std::mt19937 rng(130 + d);
+  std::uniform_real_distribution<double> u(0, 1);
+  int kinds[3] = {0, 0, 0};  // inside, cone, tip
+  for (int variant = 0; variant < 5; ++variant) {
+    DruckerPrager<d> m = make_sand<d>(variant == 1 ? 100.0 : 0.0);
+    m.hardening = variant == 2;
+    m.volume_correction = variant == 3;
+    if (variant == 4) m.mu_s = std::sin(30 * kPi / 180);
+    const double dt = variant == 4 ? 1e-4 : 0.0, modulus = m.lambda + 2 * m.mu;
+    const firn::FrozenFlow<DruckerPrager<d>, d> flow{m};
+    for (int trial = 0; trial < 300; ++trial) {
+      const Mat<d> F = random_F<d>(rng, 0.05);
+      double state[2] = {1.0 + 0.01 * (trial % 5), m.volume_correction && trial % 2 ? 0.02 * u(rng) : 0.0};
+      double frozen[DruckerPrager<d>::flow_width];
+      m.freeze_flow(F, firn::StateIn(state, 2), dt, frozen);
+      const firn::StateIn f(frozen, DruckerPrager<d>::flow_width);
+      Mat<d> Fp = F;
+      double projected[2] = {state[0], state[1]};
+      m.project(Fp, firn::StateOut(projected, 2), dt);
+      const Mat<d> expected = m.kirchhoff(Fp, Mat<d>::Zero(), projected[0]) * F.inverse().transpose();
+      EXPECT_LT((firn::principal_tangent(flow, F, f).piola() - expected).norm(), 1e-11 * modulus)
+          << "variant " << variant << ", F =\n" << F;
+      if (Fp == F) ++kinds[0];
+      else if (frozen[0] > 0) ++kinds[1];
+      else ++kinds[2];
+
+      const Mat<d> G = F + random_matrix<d>(rng, 0.02), dF = random_matrix<d>(rng, 1.0);
+      const double h = 1e-6;
+      const firn::PrincipalTangent<d> t = firn::principal_tangent(flow, G, f);
+      const Mat<d> Gp = G + h * dF, Gm = G - h * dF;
+      const double dW = (flow.energy(Gp, f) - flow.energy(Gm, f)) / (2 * h);
+      EXPECT_NEAR(dW, (t.piola().array() * dF.array()).sum(), 1e-6 * modulus * dF.norm());
+      const Mat<d> dP =
+          (firn::principal_tangent(flow, Gp, f).piola() - firn::principal_tangent(flow, Gm, f).piola()) / (2 * h);
+      EXPECT_LT((dP - t.apply(dF)).norm(), 1e-6 * modulus * dF.norm()) << "variant " << variant << ", G =\n" << G;
+    }
+  }
+  EXPECT_GT(kinds[0], 50);
+  EXPECT_GT(kinds[1], 50);
+  EXPECT_GT(kinds[2], 50);
+}
+
 // Elastic states, compressive strain with a small deviatoric part well inside the cone
 // (|eps_hat| = 1e-5 against alpha (d lambda + 2 mu)/(2 mu) |tr eps| ~ 1e-3): untouched, bitwise.
 TYPED_TEST(Dim, DruckerPragerElasticStatesUntouched) {

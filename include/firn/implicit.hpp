@@ -32,6 +32,11 @@
 
 namespace firn {
 
+namespace implicit {
+template <int dim>
+struct ParticleLoop;
+}
+
 /// The incremental potential of one step on this grid, its gradient, its Hessian action and
 /// the block-Jacobi preconditioner (the building blocks of the solve, and what the Taylor tests
 /// check). Vectors hold dim values per owned node of the grid, in the grid's node order
@@ -57,6 +62,11 @@ class ImplicitProblem {
 
   /// The predictor v* + dt g (damped), made to satisfy the constraints: Newton's first iterate.
   void initial_guess(::Vec v) const;
+  /// Freeze the plastic flow of the models that have one (Drucker-Prager) at v: from then on
+  /// E, its gradient and its Hessian are the step's with that return mapping (model.hpp,
+  /// FrozenFlow); before the first freeze of a step every model is at its elastic law. True if
+  /// any rank has such particles. Collective.
+  bool freeze(::Vec v);
   /// E(v) up to a constant (+inf where a model that cannot invert gets J <= 0). Collective.
   double energy(::Vec v);
   /// g = grad E(v), projected (constrained components 0). Collective.
@@ -97,6 +107,7 @@ class ImplicitProblem {
   /// Scatter-add `stress_` as the force -sum_p V_p S_p q_ip into the owned array; returns it.
   const double* scatter_stress();
   void project(double* u) const;  // zero the constrained components
+  implicit::ParticleLoop<dim> particle_loop() const;
 
   Grid<dim>& grid_;
   ImplicitSpec spec_;
@@ -106,6 +117,8 @@ class ImplicitProblem {
   double dt_ = 0, momentum_scale_ = 0;
   std::vector<double> mass_, vstar_, force0_;    // per owned node: m, v*, the viscous force
   std::vector<double> stress_, tangents_;        // per particle
+  std::vector<double> frozen_;                   // per particle: the frozen plastic flow
+  bool flow_frozen_ = false;
   std::vector<double> block_inverse_, block_diagonal_;  // per owned node
   std::vector<double> raw_gradient_;             // the last gradient before projection
   std::vector<Constraint> constraints_;

@@ -88,6 +88,9 @@ struct ImplicitSpec {
   double tolerance = 1e-6;
   int max_newton = 20;   // Newton iterations before the step is retried with dt / 2
   int max_retries = 5;   // halvings of one step before the run stops (exit 2)
+  /// Solves per step with the plastic flow frozen (Drucker-Prager, implicit.hpp): at the
+  /// predictor, then again at each solution, fewer if the flow already holds there.
+  int flow_passes = 1;
   ImplicitPreconditioner preconditioner = ImplicitPreconditioner::block_jacobi;
 };
 

@@ -238,12 +238,15 @@ struct DruckerPrager {
   struct Return {
     enum Kind { inside, radial, tip } kind = inside;
     double scale = 0, e_tip = 0, dq = 0;
+    double radius = 0;  // |dev eps_new| on the cone (inside: the cone's radius at tr; tip: 0)
+    double tr_tip = std::numeric_limits<double>::infinity();  // the tip's trace d e_tip (none: inf)
   };
   Return return_mapping(double tr, double hat, double q, double dt) const {
     const double phi = rate_dependent() ? std::asin(mu_s) : friction(q);
     const ConeTerms& c = cone_terms(phi);
     const double alpha = c.alpha, k = c.k, kc = c.kc;
     Return r;
+    if (alpha > 0) r.tr_tip = kc / k;
     if (alpha > 0 && k * tr > kc) {  // beyond the tip (tr > 0 without cohesion)
       // Tip: hydrostatic strain e with (d lambda + 2 mu) e = c cot(phi), i.e. d k e = kc.
       r.kind = Return::tip;
@@ -251,11 +254,13 @@ struct DruckerPrager {
       return r;
     }
     const double dgamma = hat + k * tr - kc;
+    r.radius = hat - dgamma;
     if (dgamma <= 0) return r;  // inside the cone: elastic
     const double dg = rate_dependent() ? rate_dependent_increment(hat, tr, dgamma, dt) : dgamma;
     r.kind = Return::radial;
     r.scale = dg / hat;
     r.dq = dg;
+    r.radius = hat - dg;
     return r;
   }
 
@@ -397,6 +402,71 @@ struct DruckerPrager {
   }
   Mat<dim> stress_differential(const Mat<dim>& F, StateIn s, const Mat<dim>& dF, bool project_psd = false) const {
     return firn::stress_differential(*this, F, s, dF, project_psd);
+  }
+
+  // --- The plastic flow inside an implicit step (model.hpp, FrozenFlow) ------------------------
+  // Solved with the elastic law and projected afterwards, sand flows in one step only as far as
+  // its elastic strain lets it: at 10x the explicit dt a column collapse crept (runout -62 %).
+  // The implicit solve minimises instead, per particle, with eps = log(sigma) + v_c / d 1,
+  //   W(eps) = kappa H_c(tr eps) + mu h_r(|dev eps|),  kappa = lambda/2 + mu/d,
+  //   h_r(x) = x^2 (x <= r), 2 r x - r^2 (x > r);  H_c(t) = t^2 (t <= c), 2 c t - c^2 (t > c),
+  // c the tip's trace (the stress there is the tip's, s_tip = (d lambda + 2 mu) c / d) and r the
+  // cone's radius in strain units, frozen at the return mapping of a trial F (0 at the tip).
+  // Within both W = psi (the elastic law); beyond r W's gradient is the stress of the radially
+  // returned state, 2 mu r n + (lambda + 2 mu/d) tr 1 (n = dev eps / |dev eps|), beyond c the
+  // tip's; W is convex in eps. At the frozen F the stress is the return-mapped one (mu(I)'s
+  // rate-dependent radius included); the radius lags the pressure by one solve, so the solve
+  // freezes again at its solution (src/implicit.cpp). The trace and v_c are as in project().
+  static constexpr int flow_width = 3;  // r, c, v_c
+  void freeze_flow(const Mat<dim>& F, StateIn s, double dt, double* frozen) const {
+    const Vec<dim> sigma = svd_rotations<dim>(F).sigma;
+    const double vc = volume_correction && s.size() > 1 ? s[1] : 0.0;
+    frozen[0] = frozen[1] = std::numeric_limits<double>::infinity();  // inverted: the elastic law
+    frozen[2] = vc;
+    if (!(sigma(dim - 1) > 0)) return;
+    const Vec<dim> eps = sigma.array().log() + vc / dim;
+    const double tr = eps.sum();
+    const Return r = return_mapping(tr, (eps.array() - tr / dim).matrix().norm(), accumulated_strain(s[0]), dt);
+    frozen[0] = r.radius;
+    frozen[1] = r.tr_tip;
+  }
+  Vec<dim> flow_strain(const Vec<dim>& sigma, StateIn f) const { return sigma.array().log() + f[2] / dim; }
+  /// dW/deps at the corrected strain eps.
+  Vec<dim> flow_kirchhoff(const Vec<dim>& eps, StateIn f) const {
+    const double tr = eps.sum(), r = f[0], c = f[1];
+    const Vec<dim> dev = eps.array() - tr / dim;
+    const double hat = dev.norm();
+    return (hat > r ? 2 * mu * r / hat : 2 * mu) * dev + Vec<dim>::Constant((lambda + 2 * mu / dim) * std::min(tr, c));
+  }
+  double flow_energy(const Mat<dim>& F, StateIn f) const {
+    const Vec<dim> eps = flow_strain(svd_rotations<dim>(F).sigma, f);
+    const double tr = eps.sum(), r = f[0], c = f[1];
+    const double hat = (eps.array() - tr / dim).matrix().norm();
+    return (0.5 * lambda + mu / dim) * (tr > c ? (2 * tr - c) * c : tr * tr) +
+           mu * (hat > r ? (2 * hat - r) * r : hat * hat);
+  }
+  Vec<dim> flow_principal_piola(const Vec<dim>& sigma, StateIn f) const {
+    return flow_kirchhoff(flow_strain(sigma, f), f).cwiseQuotient(sigma);
+  }
+  /// dp_i/dsigma_j = D_ij / (sigma_i sigma_j) - delta_ij t_i / sigma_i^2 with D = d^2 W / deps^2
+  /// = (lambda + 2 mu/d) [tr <= c] 1 1^T + 2 mu (I - 1 1^T/d) within r, with 2 mu r/|dev|
+  /// (I - 1 1^T/d - n n^T) in place of the second term beyond it.
+  Mat<dim> flow_principal_piola_derivative(const Vec<dim>& sigma, StateIn f) const {
+    const Vec<dim> eps = flow_strain(sigma, f), t = flow_kirchhoff(eps, f), inv = sigma.cwiseInverse();
+    const double tr = eps.sum(), r = f[0], c = f[1];
+    const Vec<dim> dev = eps.array() - tr / dim;
+    const double hat = dev.norm();
+    Mat<dim> D = Mat<dim>::Identity() - Mat<dim>::Constant(1.0 / dim);
+    if (hat > r) {
+      const Vec<dim> n = dev / hat;
+      D = (2 * mu * r / hat) * (D - n * n.transpose());
+    } else {
+      D *= 2 * mu;
+    }
+    if (tr <= c) D.array() += lambda + 2 * mu / dim;
+    Mat<dim> H = D.cwiseProduct(inv * inv.transpose());
+    H.diagonal() -= t.cwiseProduct(inv.cwiseAbs2());
+    return H;
   }
 };
 

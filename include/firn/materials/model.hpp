@@ -29,6 +29,12 @@
 //                                                  health checked on the trial F (see Snow)
 //   void kirchhoff_batch(const Mat* F, const double* s0, Mat* tau) const;  kirchhoff() of
 //                                                  kSvdBatch particles at once (the MLS P2G)
+// optionally, a plastic model's flow inside an implicit step (FrozenFlow below; see DruckerPrager):
+//   static constexpr int flow_width;               doubles of a frozen return mapping (<= 4)
+//   void freeze_flow(F, StateIn, dt, double* f) const;  the return mapping's outcome at a trial F
+//   double flow_energy(F, StateIn f) const;        the step's energy with that flow frozen, and
+//   Vec flow_principal_piola(sigma, StateIn f)     its principal stresses and their derivatives
+//   Mat flow_principal_piola_derivative(sigma, StateIn f)
 // and only if it has per-particle state (plastic models):
 //   int state_width() const;                       doubles of state per particle
 //   void initial_state(double* s) const;           their values at creation
@@ -122,7 +128,27 @@ struct has_batched_clamp<
     std::void_t<decltype(std::declval<const M&>().within_bounds(std::declval<const Mat<dim>&>())),
                 decltype(std::declval<const M&>().clamp_batch(std::declval<Mat<dim>*>(), std::declval<double* const*>()))>>
     : std::true_type {};
+template <class M, class = void>
+struct has_implicit_flow : std::false_type {};
+template <class M>
+struct has_implicit_flow<M, std::void_t<decltype(M::flow_width)>> : std::true_type {};
 }  // namespace detail
+
+/// A model as an implicit solve sees it with its plastic flow frozen (freeze_flow): the energy
+/// and principal stresses of its flow_* members, the frozen data in place of the state, so
+/// that principal_tangent() and the implicit loops take it as they take any model.
+template <class Model, int dim>
+struct FrozenFlow {
+  static constexpr bool allows_inversion = Model::allows_inversion;
+  const Model& model;
+  double energy(const Mat<dim>& F, StateIn frozen) const { return model.flow_energy(F, frozen); }
+  Vec<dim> principal_piola(const Vec<dim>& sigma, StateIn frozen) const {
+    return model.flow_principal_piola(sigma, frozen);
+  }
+  Mat<dim> principal_piola_derivative(const Vec<dim>& sigma, StateIn frozen) const {
+    return model.flow_principal_piola_derivative(sigma, frozen);
+  }
+};
 
 template <class M>
 int state_width(const M& m) {
