@@ -40,6 +40,34 @@ void add_direction(Mat<dim>& fixed, const Vec<dim>& n) {
   if (len > 1e-6) fixed += (r / len) * (r / len).transpose();
 }
 
+/// Coulomb friction at a contact as a potential of the tangential slip w (the node's velocity
+/// relative to the obstacle, projected on the free directions `free`): D(w) = bound f(|w|),
+/// bound = friction x the frozen normal impulse, f(s) = s - eps/2 beyond eps, s^2 / (2 eps)
+/// below (smoothed stick, as IPC's lagged friction, Li et al. 2020). Its gradient, the friction
+/// impulse bound min(|w|/eps, 1) w/|w|, never exceeds the bound; its Hessian is positive
+/// semi-definite and node-local (so the block preconditioner holds it whole).
+template <int dim>
+struct FrictionPotential {
+  double energy;
+  Vec<dim> gradient;
+  Mat<dim> hessian;
+};
+template <int dim>
+FrictionPotential<dim> friction_potential(const Vec<dim>& w, const Mat<dim>& free, double bound, double eps) {
+  const double s = w.norm();
+  if (s < eps) return {bound * s * s / (2 * eps), (bound / eps) * w, (bound / eps) * free};
+  const Vec<dim> t = w / s;
+  return {bound * (s - 0.5 * eps), bound * t, (bound / s) * (free - t * t.transpose())};
+}
+
+/// The friction potential of contact c (ImplicitProblem::Constraint) at the velocities v.
+template <int dim, class Contact>
+FrictionPotential<dim> friction_at(const Contact& c, const double* v, double eps) {
+  const Mat<dim> free = Mat<dim>::Identity() - c.fixed;
+  const Vec<dim> slip = free * (Eigen::Map<const Vec<dim>>(v + dim * c.node) - c.v_obstacle);
+  return friction_potential<dim>(slip, free, c.coefficient * c.impulse, eps);
+}
+
 }  // namespace
 
 // --- ImplicitProblem ------------------------------------------------------------------------
@@ -54,6 +82,8 @@ ImplicitProblem<dim>::ImplicitProblem(Grid<dim>& grid, const ImplicitSpec& spec)
 
 template <int dim>
 ImplicitProblem<dim>::~ImplicitProblem() {
+  VecDestroy(&point_);
+  VecDestroy(&scratch_);
   VecDestroy(&block_local_);
   VecDestroy(&block_global_);
   DMDestroy(&block_dm_);
@@ -160,6 +190,11 @@ void ImplicitProblem<dim>::set_dt(double dt) {
 
   double scale = 0;
   const double g = in.gravity.norm(), floor = 1e-3 * grid_.dx() / dt;
+  // The friction's stick: a slip below 3/1000 of a cell per step (finish() stops it where the
+  // friction can). Measured at 10x the explicit dt: 1/1000 took Newton 1.3-1.6x the iterations
+  // and retried steps; 1/100 let the inclined-plane block run 2.4 % ahead of Coulomb's law.
+  slip_floor_ = 3 * floor;
+  impulses_frozen_ = false;
   for (PetscInt k = 0; k < nodes; ++k)
     if (mass_[k] > 0) scale += mass_[k] * (Eigen::Map<const Vec<dim>>(&vstar_[dim * k]).norm() + dt * g + floor);
   FIRN_MPI(MPI_Allreduce(&scale, &momentum_scale_, 1, MPI_DOUBLE, MPI_SUM, grid_.comm()));
@@ -181,6 +216,11 @@ void ImplicitProblem<dim>::project(::Vec u) const {
 
 template <int dim>
 void ImplicitProblem<dim>::initial_guess(::Vec v) const {
+  predictor(v, true);
+}
+
+template <int dim>
+void ImplicitProblem<dim>::predictor(::Vec v, bool feasible) const {
   const StepInputs<dim>& in = *in_;
   const double drag = 1.0 / (1.0 + in.damping * dt_);
   WriteArray x(v);
@@ -189,10 +229,11 @@ void ImplicitProblem<dim>::initial_guess(::Vec v) const {
     vk = mass_[k] > 0 ? Vec<dim>((Eigen::Map<const Vec<dim>>(&vstar_[dim * k]) + dt_ * in.gravity) * drag)
                       : Vec<dim>::Zero();
   }
-  for (const Constraint& c : constraints_) {
-    Eigen::Map<Vec<dim>> vk(x.a + dim * c.node);
-    vk += c.target - c.fixed * vk;
-  }
+  if (feasible)
+    for (const Constraint& c : constraints_) {
+      Eigen::Map<Vec<dim>> vk(x.a + dim * c.node);
+      vk += c.target - c.fixed * vk;
+    }
 }
 
 template <int dim>
@@ -204,11 +245,28 @@ implicit::ParticleLoop<dim> ImplicitProblem<dim>::particle_loop() const {
 template <int dim>
 bool ImplicitProblem<dim>::freeze(::Vec v) {
   const implicit::ParticleLoop<dim> loop = particle_loop();
-  int any = implicit::freeze(loop, spread(v), frozen_.data()) ? 1 : 0;
+  int any[2] = {implicit::freeze(loop, spread(v), frozen_.data()) ? 1 : 0, 0};
   grid_.end_g2p();
-  FIRN_MPI(MPI_Allreduce(MPI_IN_PLACE, &any, 1, MPI_INT, MPI_MAX, grid_.comm()));
-  flow_frozen_ = any != 0;
-  return flow_frozen_;
+  for (const Constraint& c : constraints_) any[1] |= c.friction ? 1 : 0;
+  FIRN_MPI(MPI_Allreduce(MPI_IN_PLACE, any, 2, MPI_INT, MPI_MAX, grid_.comm()));
+  flow_frozen_ = any[0] != 0;
+  if (any[1]) {  // the normal impulses of the contacts (every rank takes part)
+    if (!point_) point_ = create_vector(), scratch_ = create_vector();
+    const bool first = !impulses_frozen_;
+    if (first) predictor(point_, false);
+    gradient(first ? point_ : v, scratch_);
+    ReadArray at(v), pred(point_);
+    for (Constraint& c : constraints_) {
+      if (!c.friction) continue;
+      double impulse = c.normal.dot(Eigen::Map<const Vec<dim>>(&raw_gradient_[dim * c.node]));
+      if (first)  // + the approach momentum the constraint removes
+        impulse += mass_[c.node] * c.normal.dot(Eigen::Map<const Vec<dim>>(at.a + dim * c.node) -
+                                                Eigen::Map<const Vec<dim>>(pred.a + dim * c.node));
+      c.impulse = std::max(0.0, impulse);
+    }
+    impulses_frozen_ = true;
+  }
+  return any[0] || any[1];
 }
 
 template <int dim>
@@ -255,6 +313,8 @@ double ImplicitProblem<dim>::energy(::Vec v) {
     else
       e += 0.5 * vk.squaredNorm();
   }
+  for (const Constraint& c : constraints_)
+    if (c.friction && c.impulse > 0) e += friction_at<dim>(c, x.a, slip_floor_).energy;
   FIRN_MPI(MPI_Allreduce(MPI_IN_PLACE, &e, 1, MPI_DOUBLE, MPI_SUM, grid_.comm()));
   return e;  // a sum with +inf stays +inf
 }
@@ -282,6 +342,8 @@ void ImplicitProblem<dim>::gradient(::Vec v, ::Vec g) {
     else
       gk = vk;
   }
+  for (const Constraint& c : constraints_)
+    if (c.friction && c.impulse > 0) Eigen::Map<Vec<dim>>(r.a + dim * c.node) += friction_at<dim>(c, x.a, slip_floor_).gradient;
   std::copy(r.a, r.a + raw_gradient_.size(), raw_gradient_.begin());
   project(r.a);
 }
@@ -313,7 +375,13 @@ void ImplicitProblem<dim>::linearize(::Vec v, bool project_psd) {
     std::copy(global.a, global.a + blocks.size(), blocks.begin());
   }
   std::vector<const Constraint*> constraint_of(nodes, nullptr);
-  for (const Constraint& c : constraints_) constraint_of[c.node] = &c;
+  {
+    ReadArray x(v);
+    for (Constraint& c : constraints_) {
+      c.friction_block = c.friction && c.impulse > 0 ? friction_at<dim>(c, x.a, slip_floor_).hessian : Mat<dim>::Zero();
+      constraint_of[c.node] = &c;
+    }
+  }
   for (PetscInt k = 0; k < nodes; ++k) {
     Eigen::Map<Eigen::Matrix<double, dim, dim, Eigen::RowMajor>> K(&blocks[nm * k]);
     if (mass_[k] > 0) {
@@ -324,7 +392,7 @@ void ImplicitProblem<dim>::linearize(::Vec v, bool project_psd) {
     Mat<dim> B = K;
     if (const Constraint* c = constraint_of[k]) {
       const Mat<dim> free = Mat<dim>::Identity() - c->fixed;
-      B = free * B * free + c->fixed;
+      B = free * (B + c->friction_block) * free + c->fixed;
     }
     Eigen::Map<Mat<dim>> inverse(&block_inverse_[nm * k]);
     inverse = B.inverse();
@@ -356,7 +424,7 @@ void ImplicitProblem<dim>::hessian(::Vec u, ::Vec Hu) {
     const Eigen::Map<const Vec<dim>> uk(x.a + dim * c.node), fk(f + std::ptrdiff_t(c.node) * dof + 1);
     const Mat<dim> free = Mat<dim>::Identity() - c.fixed;
     Eigen::Map<Vec<dim>>(y.a + dim * c.node) =
-        free * (mass_[c.node] * damped * (free * uk) - dt_ * fk) + c.fixed * uk;
+        free * (mass_[c.node] * damped * (free * uk) - dt_ * fk + c.friction_block * (free * uk)) + c.fixed * uk;
   }
 }
 
@@ -392,15 +460,21 @@ void ImplicitProblem<dim>::finish(::Vec v) {
       }
     }
   }
-  // Coulomb friction on separate walls: the tangential speed drops by friction x the normal
-  // speed the constraint took away, -n . g / (m (1 + c dt)) from the unprojected residual.
-  const double damped = 1.0 + in.damping * dt_;
-  for (const Constraint& c : constraints_) {
-    if (!c.friction || mass_[c.node] <= 0) continue;
-    Eigen::Map<Vec<dim>> vk(owned + std::ptrdiff_t(c.node) * dof + 1);
-    const double removed = c.normal.dot(Eigen::Map<const Vec<dim>>(&raw_gradient_[dim * c.node])) / (mass_[c.node] * damped);
-    const Vec<dim> trial = vk - removed * c.normal;
-    vk = collide<dim>(trial, c.normal, WallType::separate, c.coefficient, c.v_obstacle);
+  // The friction of separate walls was in the solve, with a smoothed stick (friction_potential):
+  // a node that slips slower than the stick's speed is stopped, as the explicit step's collide()
+  // would, if the friction left over (bound - the solve's friction impulse) can take its
+  // tangential momentum. The walls' normal speeds are 0 here, so apply() adds no friction.
+  {
+    ReadArray x(v);
+    for (const Constraint& c : constraints_) {
+      if (!c.friction || c.impulse <= 0 || mass_[c.node] <= 0) continue;
+      const FrictionPotential<dim> f = friction_at<dim>(c, x.a, slip_floor_);
+      const Mat<dim> free = Mat<dim>::Identity() - c.fixed;
+      const Vec<dim> slip = free * (Eigen::Map<const Vec<dim>>(x.a + dim * c.node) - c.v_obstacle);
+      const double left = c.coefficient * c.impulse - f.gradient.norm();
+      if (slip.norm() < slip_floor_ && mass_[c.node] * slip.norm() <= left)
+        Eigen::Map<Vec<dim>>(owned + std::ptrdiff_t(c.node) * dof + 1) -= slip;
+    }
   }
   in.boundaries.apply(grid_, owned, in.time);
 }
@@ -441,7 +515,6 @@ class ImplicitIntegrator final : public Integrator<dim> {
     FIRN_PETSC(PCSetType(pc, PCSHELL));
     FIRN_PETSC(SNESSetConvergenceTest(snes_, converged, this, nullptr));
     FIRN_PETSC(SNESSetFromOptions(snes_));
-    FIRN_PETSC(SNESGetTolerances(snes_, nullptr, nullptr, nullptr, &max_its_, nullptr));
     // Viewers PETSc reads only when a solve ends: queried now, so that the check for unknown
     // options (src/main.cpp) accepts them.
     for (const char* name : {"-snes_converged_reason", "-snes_view", "-snes_view_pre", "-snes_view_solution",
@@ -509,18 +582,18 @@ class ImplicitIntegrator final : public Integrator<dim> {
   }
 
  private:
-  /// One attempt's solve from v_. With a plastic flow in the solve (Drucker-Prager), the flow
-  /// is frozen at v_ and SNES minimises the step's energy with it; then it is frozen again at
-  /// the solution and solved again, implicit.flow_passes solves in all, fewer if one starts
-  /// converged (0 iterations: the frozen return mapping holds at its own solution). The frozen
-  /// cone's radius lags the pressure by one solve (a fixed point that gains about a factor 3-10
-  /// per solve, like a lagged normal force in friction): measured on the column collapse, 2
-  /// solves give the runout of 10 (tests/implicit_cli.py). The Newton iterations of all its
-  /// solves count against max_it (implicit.max_newton).
+  /// One attempt's solve from v_, with the lagged quantities (ImplicitProblem::freeze):
+  /// Drucker-Prager's cone radius and the normal impulses that bound the walls' friction. They
+  /// are frozen at the predictor and SNES minimises the step's energy with them; then frozen
+  /// again at the solution and solved again, implicit.lagged_solves solves in all, fewer if one
+  /// starts converged (0 iterations: the frozen quantities hold at their own solution). Each
+  /// solve has max_it (implicit.max_newton) Newton iterations. Measured at 10x the explicit dt
+  /// (tests/implicit_cli.py), 1 solve against 2: a column collapse's runout -24 % against
+  /// +6 % of the explicit run's, the snowball's mean Jp +35 % against -6 %: the impulses at the
+  /// predictor overestimate the friction; the second solve's come from the contact's reaction.
   void solve(SNESConvergedReason& reason, PetscInt& its) {
-    const bool flow = problem_->freeze(v_);
+    const bool lagged = problem_->freeze(v_);
     for (int pass = 1;; ++pass) {
-      FIRN_PETSC(SNESSetTolerances(snes_, PETSC_DEFAULT, PETSC_DEFAULT, PETSC_DEFAULT, max_its_ - its, PETSC_DEFAULT));
       FIRN_PETSC(SNESSolve(snes_, nullptr, v_));
       FIRN_PETSC(SNESGetConvergedReason(snes_, &reason));
       PetscInt n = 0, lits = 0;
@@ -529,14 +602,9 @@ class ImplicitIntegrator final : public Integrator<dim> {
       its += n;
       newton_ += n;
       krylov_ += lits;
-      if (reason <= 0 || !flow || n == 0 || pass == spec_.flow_passes) break;
-      if (its >= max_its_) {
-        reason = SNES_DIVERGED_MAX_IT;
-        break;
-      }
+      if (reason <= 0 || !lagged || n == 0 || pass == spec_.lagged_solves) break;
       problem_->freeze(v_);
     }
-    FIRN_PETSC(SNESSetTolerances(snes_, PETSC_DEFAULT, PETSC_DEFAULT, PETSC_DEFAULT, max_its_, PETSC_DEFAULT));
   }
 
   void rebuild(Grid<dim>& grid) {
@@ -615,7 +683,6 @@ class ImplicitIntegrator final : public Integrator<dim> {
   std::uint64_t grid_serial_ = 0;  // Grid::serial() of the grid problem_ was built for
   std::unique_ptr<ImplicitProblem<dim>> problem_;
   bool project_psd_ = true;
-  PetscInt max_its_ = 0;  // SNES max_it after the options (implicit.max_newton, -implicit_snes_max_it)
   long newton_ = 0, krylov_ = 0, retries_ = 0;
 };
 

@@ -208,11 +208,11 @@ ImplicitSpec read_implicit(const TomlReader& c, const toml::table* t, const Time
            "the [implicit] table needs time.integrator = \"implicit\" (time.integrator is \"" +
                std::string(to_string(time.integrator)) + "\"" + (integrator ? "" : ", the default") + ")");
   }
-  c.check_keys(*t, p, {"tolerance", "max_newton", "max_retries", "preconditioner", "flow_passes"});
+  c.check_keys(*t, p, {"tolerance", "max_newton", "max_retries", "preconditioner", "lagged_solves"});
   s.tolerance = c.number(*t, "tolerance", p, s.tolerance, positive());
   s.max_newton = c.small_integer(*t, "max_newton", p, s.max_newton, Range{1, inf});
   s.max_retries = c.small_integer(*t, "max_retries", p, s.max_retries, non_negative());
-  s.flow_passes = c.small_integer(*t, "flow_passes", p, s.flow_passes, Range{1, inf});
+  s.lagged_solves = c.small_integer(*t, "lagged_solves", p, s.lagged_solves, Range{1, inf});
   s.preconditioner = c.choice(*t, "preconditioner", p,
                               {ImplicitPreconditioner::block_jacobi, ImplicitPreconditioner::mass},
                               std::optional<ImplicitPreconditioner>(s.preconditioner));

@@ -73,7 +73,7 @@ FILE_CASES = {
                                   "is not a usable normal", "non-zero"],
     "empty.toml": ["empty.toml: domain: missing required key"],
     "implicit_unknown_key.toml": ["implicit_unknown_key.toml:18:1:", "implicit.max_iterations: unknown key",
-                                  "allowed: tolerance, max_newton, max_retries, preconditioner, flow_passes"],
+                                  "allowed: tolerance, max_newton, max_retries, preconditioner, lagged_solves"],
     "implicit_tolerance.toml": ["implicit_tolerance.toml:17:13:", "implicit.tolerance: 0.0 is out of range",
                                 "allowed: tolerance > 0"],
     "implicit_explicit_integrator.toml": ["implicit_explicit_integrator.toml:15:1:", "implicit: the [implicit] table",

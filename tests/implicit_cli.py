@@ -264,26 +264,28 @@ def check_band(name, value, reference, low, high, failures, note=""):
 
 
 # Statistics of the snow's Jp compared by check_snowball, with the bands allowed at 1x and at 10x
-# the explicit dt (implicit / explicit - 1). Measured at 1x: compaction +0.4 %, median +1.6 %,
-# minimum -5.0 %, mean -3.7 %; at 10x: +1.4 %, +6.2 %, -40 %, -55 %. Halving the explicit run's
-# own dt (cfl 0.2) moves the mean by -16 % and the others by less than 2 %. So:
+# the explicit dt (implicit / explicit - 1). Measured at 1x: compaction +0.3 %, median +1.5 %,
+# minimum -4.3 %, mean -7.5 %; at 10x: +1.0 %, +6.0 %, -33.5 %, -8.7 % (with the floor's friction
+# after the solve, as before: +1.4 %, +6.2 %, -40 %, -55 %). Halving the explicit run's own dt
+# (cfl 0.2) moves the mean by -16 % and the others by less than 2 %. So:
 #  - compaction mean(min(Jp, 1)), the volume the impact took (what hardens the snow): 2 % at 1x,
 #    3 % at 10x;
 #  - median: 5 % and 10 %;
 #  - minimum: 10 % at 1x; at 10x -50 % .. +10 %, a recorded gap: about 1.5 % of the particles,
 #    2-5 cells above the floor, are crushed during the impact to Jp 0.31-0.45 (1 % quantile 0.43
 #    against the explicit 0.60). At 0.5 cm cells (not run here) the minimum is 0.17 against 0.49;
-#  - mean: 20 % at 1x (the torn tail, Jp up to 75 in 35 % of the particles, is chaotic: see the
-#    explicit runs above); at 10x -70 % .. +10 %, a recorded gap: the ball tears less, and it
-#    slides on: the floor takes half the horizontal momentum the explicit impact takes from it
-#    (4.7 vs 9.4 kg m/s per m between t = 0.04 and 0.06 s).
+#  - mean: 20 % at 1x and at 10x (the torn tail, Jp up to 75 in 35 % of the particles, is
+#    chaotic: see the explicit runs above). It was a gap at 10x (-55 %) while the floor's
+#    friction came after the solve: the ball slid on, the floor took half the horizontal
+#    momentum the explicit impact takes from it. The friction is now in the solve, with the
+#    normal impulses lagged (implicit.lagged_solves = 2; with 1 solve, from the predictor: +35 %).
 JP_STATS = [
     ("compaction mean(min(Jp, 1))", lambda j: np.minimum(j, 1).mean(), {1: (-0.02, 0.02), 10: (-0.03, 0.03)}),
     ("median", np.median, {1: (-0.05, 0.05), 10: (-0.10, 0.10)}),
     ("minimum", np.min, {1: (-0.10, 0.10), 10: (-0.50, 0.10)}),
-    ("mean", np.mean, {1: (-0.20, 0.20), 10: (-0.70, 0.10)}),
+    ("mean", np.mean, {1: (-0.20, 0.20), 10: (-0.20, 0.20)}),
 ]
-RECORDED_GAPS = {("minimum", 10), ("mean", 10)}
+RECORDED_GAPS = {("minimum", 10)}
 
 
 def check_snowball(args, work, failures):
@@ -325,9 +327,7 @@ def check_column_collapse(args, work, failures):
         failures.append("the explicit run failed")
         return
     dt = explicit_dt(explicit[0])
-    # Sand's Newton solves take 6-14 iterations (median 9, at most 24 measured: the flow's kinks
-    # switch particles between the cone and its inside); 40 keeps every step at 10x.
-    cc_args.set += [IMPLICIT, f"time.dt={10 * dt!r}", "implicit.max_newton=40"]
+    cc_args.set += [IMPLICIT, f"time.dt={10 * dt!r}"]
     implicit = column_collapse.run_case(cc_args, case, os.path.join(work, "implicit"))
     if implicit is None:
         failures.append("the implicit run failed")
@@ -338,15 +338,15 @@ def check_column_collapse(args, work, failures):
     (la, ha, _), (lb, hb, _) = (column_collapse.measure(f["position"], case.dx, case.ppc) for f in (a, b))
     print(f"deposit at t = {b['time']} s (column_collapse.py's measurement), Lube 2005 runout "
           f"{column_collapse.lube_runout(case.a):.3f}:")
-    # Measured (implicit vs explicit, 2 ranks): runout (L_inf - L0)/L0 0.806 vs 0.709 (+13.7 %),
-    # final height 0.480 vs 0.498 L0 (-3.6 %), 9 Newton iterations per step. The sand flows inside
-    # the solve (DruckerPrager::freeze_flow); with the elastic law in the solve and the return
-    # mapping after it the runout was 0.270 (-62 %): the sand crept, as if viscous. The runout
-    # is sensitive to the path: the same scene gave 0.781 (+10.2 %) with one step retried at
-    # dt/2, 0.75-0.90 with implicit.flow_passes = 2, 0.778 with the fixed point in the radius
-    # solved to the tolerance. The explicit reference is itself not converged in dt (at 1 cm
-    # cells: 0.61, 0.54, 0.48, 0.43 at cfl 0.4, 0.2, 0.1, 0.05). Hence +-20 %. The floor's
-    # Coulomb friction enters the implicit step after the solve (README, [implicit]).
+    # Measured (implicit vs explicit, 2 ranks): runout (L_inf - L0)/L0 0.745 vs 0.709 (+5.2 %),
+    # final height 0.499 vs 0.498 L0 (+0.3 %), 16 Newton iterations per step (2 lagged solves).
+    # The sand flows inside the solve (DruckerPrager::freeze_flow) and the floor's friction is in
+    # it too; with the elastic law in the solve and the return mapping and the friction after it
+    # the runout was 0.270 (-62 %): the sand crept, as if viscous. The runout is sensitive to the
+    # path: +10 to +14 % with the flow in the solve and the friction after it, -18 to -24 % with
+    # 1 lagged solve (the predictor's normal impulses: too much friction), +5 to +14 % with 2
+    # solves and other stick speeds. The explicit reference is itself not converged in dt (at
+    # 1 cm cells: 0.61, 0.54, 0.48, 0.43 at cfl 0.4, 0.2, 0.1, 0.05). Hence +-20 %.
     check_band("runout (L_inf - L0)/L0", (lb - case.l0) / case.l0, (la - case.l0) / case.l0, -0.20, 0.20,
                failures)
     check_band("final height H_inf/L0", hb / case.l0, ha / case.l0, -0.10, 0.10, failures)

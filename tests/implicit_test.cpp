@@ -181,8 +181,9 @@ void expect_second_order(const std::function<double(double)>& remainder, double 
   }
 }
 
-/// `freeze`: the plastic flow frozen at v first (ImplicitProblem::freeze; Drucker-Prager), which
-/// must change the gradient there: E, its gradient and its Hessian are then the flow's.
+/// `freeze`: the lagged quantities frozen at v first (ImplicitProblem::freeze: Drucker-Prager's
+/// flow, the friction's normal impulses), which must change the gradient there: E, its gradient
+/// and its Hessian are then the step's with them.
 template <int dim = 2>
 void taylor_test(const std::string& model, std::vector<std::string> overrides, Transfer scheme = Transfer::mls,
                  double damping = 0.0, bool freeze = false) {
@@ -259,6 +260,15 @@ TEST(ImplicitTaylor, DruckerPrager3D) { taylor_test<3>("drucker_prager", {}); }
 TEST(ImplicitTaylor, DruckerPragerFrozenFlow) { taylor_test("drucker_prager", {}, Transfer::mls, 0.0, true); }
 TEST(ImplicitTaylor, DruckerPragerFrozenFlowCohesionMuI) {
   taylor_test("drucker_prager", {"materials.m.cohesion=50.0", "materials.m.mu_s=0.38"}, Transfer::mls, 0.0, true);
+}
+// Coulomb friction in the solve: a separate floor with friction, its normal impulses frozen.
+TEST(ImplicitTaylor, NeoHookeanFrictionalFloor) {
+  taylor_test("neo_hookean", {"domain.faces.y_lower.boundary=\"separate\"", "domain.faces.y_lower.friction=0.5"},
+              Transfer::mls, 0.0, true);
+}
+TEST(ImplicitTaylor, DruckerPragerFrozenFlowFrictionalFloor3D) {
+  taylor_test<3>("drucker_prager", {"domain.faces.y_lower.boundary=\"separate\"", "domain.faces.y_lower.friction=0.5"},
+                 Transfer::mls, 0.0, true);
 }
 TEST(ImplicitTaylor, DruckerPragerFrozenFlow3D) {
   taylor_test<3>("drucker_prager", {}, Transfer::mls, 0.0, true);

@@ -350,8 +350,8 @@ TEST(Physics, ImplicitAndExplicitAgreeToFirstOrderInDt) {
 struct Slide {
   double s, exact, worst, settling, dx;
 };
-Slide slide_down_incline(const std::vector<std::string>& overrides) {
-  const double theta = M_PI / 6, mu = 0.2, g = 9.81;
+Slide slide_down_incline(const std::vector<std::string>& overrides, double mu = 0.2) {
+  const double theta = M_PI / 6, g = 9.81;
   const double dx = 0.01, spacing = dx / 2;  // particles_per_cell = 4: 2 per axis
   const double y0 = 0.6;                      // the plane y = y0 - tan(theta) x
   const double length = 0.10, thick = 0.05;   // along the slope, normal to it
@@ -416,13 +416,13 @@ directory = "unused"
   };
   double s0, n0;
   com(s0, n0);
-  const double a = g * (std::sin(theta) - mu * std::cos(theta)), T = 0.35;
+  const double a = g * std::max(0.0, std::sin(theta) - mu * std::cos(theta)), T = 0.35;  // 0: it sticks
   double worst = 0, s = 0, n = 0;
   while (sim.time() < T) {
     sim.step(std::min(sim.stable_dt(), T - sim.time()));
     com(s, n);
     const double t = sim.time(), exact = 0.5 * a * t * t;
-    if (t >= 0.1) worst = std::max(worst, std::abs((s - s0) / exact - 1));
+    if (t >= 0.1 && exact > 0) worst = std::max(worst, std::abs((s - s0) / exact - 1));
   }
   const double exact = 0.5 * a * T * T;
   const double count = allsum(double(P.size()));  // collective: outside the rank-0 branch
@@ -458,4 +458,19 @@ TEST(Physics, ImplicitBlockSlidesDownInclinedFrictionalPlaneAt10xStep) {
   const double lambda = E * nu / ((1 + nu) * (1 - 2 * nu)), mu = E / (2 * (1 + nu));
   const double dt = 10 * 0.4 * 0.01 / std::sqrt((lambda + 2 * mu) / rho);
   expect_slides_as_coulomb(slide_down_incline({"time.integrator=\"implicit\"", "time.dt=" + std::to_string(dt)}), false);
+}
+
+// Static friction: with friction 0.8 > tan(30 deg) = 0.577 the block must stay where it is,
+// explicit and implicit at 10x the explicit step (whose friction is a smoothed stick, stopped
+// after the solve where the friction can: implicit.cpp). Tolerance 0.1 dx = 1 mm in 0.35 s.
+// Measured: explicit 0.12 mm, implicit 0.15 mm (6.9 mm without the stop after the solve).
+TEST(Physics, BlockSticksOnSteepFrictionalPlane) {
+  const double E = 1e6, nu = 0.3, rho = 1000;
+  const double lambda = E * nu / ((1 + nu) * (1 - 2 * nu)), mu = E / (2 * (1 + nu));
+  const double dt = 10 * 0.4 * 0.01 / std::sqrt((lambda + 2 * mu) / rho);
+  for (const Slide& r : {slide_down_incline({}, 0.8),
+                         slide_down_incline({"time.integrator=\"implicit\"", "time.dt=" + std::to_string(dt)}, 0.8)}) {
+    EXPECT_LT(std::abs(r.s), 0.1 * r.dx);
+    EXPECT_LT(std::abs(r.settling), r.dx);
+  }
 }

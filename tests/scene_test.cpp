@@ -943,10 +943,10 @@ TEST(SceneImplicit, Defaults) {
   for (const firn::Scene& s : {parse(kPlastic), parse(edit(kPlastic, "end = 1", "end = 1\nintegrator = \"implicit\"")),
                                parse(implicit_scene(""))}) {
     EXPECT_EQ(s.implicit.tolerance, 1e-6);
-    EXPECT_EQ(s.implicit.max_newton, 20);
+    EXPECT_EQ(s.implicit.max_newton, 40);
     EXPECT_EQ(s.implicit.max_retries, 5);
     EXPECT_EQ(s.implicit.preconditioner, firn::ImplicitPreconditioner::block_jacobi);
-    EXPECT_EQ(s.implicit.flow_passes, 1);
+    EXPECT_EQ(s.implicit.lagged_solves, 2);
   }
   EXPECT_STREQ(firn::to_string(firn::TimeIntegrator::implicit_euler), "implicit");
   EXPECT_STREQ(firn::to_string(firn::ImplicitPreconditioner::block_jacobi), "block_jacobi");
@@ -956,13 +956,13 @@ TEST(SceneImplicit, Defaults) {
 TEST(SceneImplicit, ValuesRead) {
   const firn::Scene s =
       parse(implicit_scene("tolerance = 1e-9\nmax_newton = 7\nmax_retries = 0\npreconditioner = \"mass\"\n"
-                           "flow_passes = 3\n"));
+                           "lagged_solves = 3\n"));
   EXPECT_EQ(s.time.integrator, firn::TimeIntegrator::implicit_euler);
   EXPECT_EQ(s.implicit.tolerance, 1e-9);
   EXPECT_EQ(s.implicit.max_newton, 7);
   EXPECT_EQ(s.implicit.max_retries, 0);
   EXPECT_EQ(s.implicit.preconditioner, firn::ImplicitPreconditioner::mass);
-  EXPECT_EQ(s.implicit.flow_passes, 3);
+  EXPECT_EQ(s.implicit.lagged_solves, 3);
   EXPECT_EQ(parse(implicit_scene("tolerance = 1\n")).implicit.tolerance, 1.0);  // an integer is a number
   EXPECT_EQ(parse(implicit_scene("preconditioner = \"block_jacobi\"\n")).implicit.preconditioner,
             firn::ImplicitPreconditioner::block_jacobi);
@@ -985,7 +985,7 @@ TEST(SceneImplicit, UnknownKeyNamesKeyLineAndAllowedKeys) {
   const std::string text = implicit_scene("tolerance = 1e-8\nmax_iterations = 5\n");
   EXPECT_EQ(error_of(text), line_of(text, "max_iterations") +
                                 "1: implicit.max_iterations: unknown key (allowed: tolerance, max_newton, "
-                                "max_retries, preconditioner, flow_passes)");
+                                "max_retries, preconditioner, lagged_solves)");
   expect_error(kPlastic, {"scene.toml: --set implicit.ksp: unknown key (allowed: tolerance, max_newton"},
                {"time.integrator=\"implicit\"", "implicit.ksp=\"cg\""});
 }
@@ -1004,8 +1004,8 @@ TEST(SceneImplicit, Ranges) {
   text = implicit_scene("max_retries = -1\n");
   expect_error(text, {line_of(text, "max_retries"), "implicit.max_retries: -1 is out of range (allowed: max_retries >= 0)"});
   expect_error(implicit_scene("max_retries = 4294967296\n"), {"implicit.max_retries: 4294967296"});
-  text = implicit_scene("flow_passes = 0\n");
-  expect_error(text, {line_of(text, "flow_passes"), "implicit.flow_passes: 0 is out of range (allowed: flow_passes >= 1)"});
+  text = implicit_scene("lagged_solves = 0\n");
+  expect_error(text, {line_of(text, "lagged_solves"), "implicit.lagged_solves: 0 is out of range (allowed: lagged_solves >= 1)"});
 }
 
 TEST(SceneImplicit, BadPreconditioner) {

@@ -17,9 +17,10 @@
 // on the nodes they touch (sticky: all of v fixed; slip: the normal part fixed; separate: as
 // slip where the predictor v* + dt g approaches the obstacle), applied as a projection to the
 // residual, to every Krylov vector and to the preconditioner's output; after the solve the
-// boundaries are applied as in the explicit step, and separate walls with friction get their
-// Coulomb friction from the normal impulse the constraint carried. Plasticity and the fluid's
-// F reset run after the solve, in G2P.
+// boundaries are applied as in the explicit step. Separate walls with friction add Coulomb
+// friction to E, as a potential of the tangential slip bounded by friction x the normal impulse
+// frozen at the predictor (ImplicitProblem::freeze). Plasticity and the fluid's F reset run
+// after the solve, in G2P; Drucker-Prager's flow is inside the solve as well (freeze).
 #pragma once
 
 #include <petscdmda.h>
@@ -62,10 +63,16 @@ class ImplicitProblem {
 
   /// The predictor v* + dt g (damped), made to satisfy the constraints: Newton's first iterate.
   void initial_guess(::Vec v) const;
-  /// Freeze the plastic flow of the models that have one (Drucker-Prager) at v: from then on
-  /// E, its gradient and its Hessian are the step's with that return mapping (model.hpp,
-  /// FrozenFlow); before the first freeze of a step every model is at its elastic law. True if
-  /// any rank has such particles. Collective.
+  /// Freeze at v the plastic flow of the models that have one (Drucker-Prager: model.hpp,
+  /// FrozenFlow) and the normal impulses of the contacts with friction: from then on E, its
+  /// gradient and its Hessian are the step's with that return mapping and with Coulomb
+  /// friction bounded by friction x that impulse. The first freeze after set_dt() takes the
+  /// impulses at the predictor: the approach momentum the constraint removes from v plus the
+  /// push of the stress at the unconstrained predictor v* + dt g (at a feasible predictor the
+  /// stress would hold the whole step's approach as strain: 3x the load on a stiff block at
+  /// 10x dt); later ones the reaction the constraint carries at v. Before the first freeze of a
+  /// step every model is at its elastic law and the contacts are frictionless. True if any
+  /// rank has such particles or contacts. Collective.
   bool freeze(::Vec v);
   /// E(v) up to a constant (+inf where a model that cannot invert gets J <= 0). Collective.
   double energy(::Vec v);
@@ -96,10 +103,12 @@ class ImplicitProblem {
     PetscInt node;     // index into grid.owned()
     Mat<dim> fixed;    // projection onto the constrained directions
     Vec<dim> target;   // the constrained part of the velocity
-    bool friction;     // a separate wall with friction: Coulomb friction after the solve
+    bool friction;     // a separate wall with friction: Coulomb friction in the solve
     Vec<dim> normal;   // (friction only)
     double coefficient;
     Vec<dim> v_obstacle;
+    double impulse = 0;                       // the frozen normal impulse (freeze), kg m/s
+    Mat<dim> friction_block = Mat<dim>::Zero();  // the friction's Hessian at the linearisation
   };
   /// Grid owned array <- v (slots 1..dim; `free_part`: P v, the constrained components
   /// zeroed), then the ghosted array (gather).
@@ -122,6 +131,10 @@ class ImplicitProblem {
   std::vector<double> block_inverse_, block_diagonal_;  // per owned node
   std::vector<double> raw_gradient_;             // the last gradient before projection
   std::vector<Constraint> constraints_;
+  void predictor(::Vec v, bool feasible) const;
+  ::Vec point_ = nullptr, scratch_ = nullptr;  // freeze()'s predictor and gradient
+  bool impulses_frozen_ = false;               // freeze() ran in this solve
+  double slip_floor_ = 0; // the friction's smoothing speed, m/s
 };
 
 /// The implicit integrator (time.integrator = "implicit"): SNES/KSP on an ImplicitProblem,

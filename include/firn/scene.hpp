@@ -86,11 +86,11 @@ struct ImplicitSpec {
   /// Newton stops when |residual|_2 <= tolerance * the step's momentum scale
   /// sum_i m_i (|v*_i| + dt |g| + 1e-3 dx / dt) (implicit.hpp).
   double tolerance = 1e-6;
-  int max_newton = 20;   // Newton iterations before the step is retried with dt / 2
+  int max_newton = 40;   // Newton iterations of a solve before the step is retried with dt / 2
   int max_retries = 5;   // halvings of one step before the run stops (exit 2)
-  /// Solves per step with the plastic flow frozen (Drucker-Prager, implicit.hpp): at the
-  /// predictor, then again at each solution, fewer if the flow already holds there.
-  int flow_passes = 1;
+  /// Solves per step with the lagged quantities (Drucker-Prager's cone radius, the friction's
+  /// normal impulses; implicit.hpp): frozen at the predictor, then again at each solution.
+  int lagged_solves = 2;
   ImplicitPreconditioner preconditioner = ImplicitPreconditioner::block_jacobi;
 };
 
