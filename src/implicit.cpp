@@ -60,12 +60,15 @@ FrictionPotential<dim> friction_potential(const Vec<dim>& w, const Mat<dim>& fre
   return {bound * (s - 0.5 * eps), bound * t, (bound / s) * (free - t * t.transpose())};
 }
 
-/// The friction potential of contact c (ImplicitProblem::Constraint) at the velocities v.
+/// The tangential slip of contact c (ImplicitProblem::Constraint) at the velocities v.
+template <int dim, class Contact>
+Vec<dim> slip_at(const Contact& c, const double* v) {
+  return (Mat<dim>::Identity() - c.fixed) * (Eigen::Map<const Vec<dim>>(v + dim * c.node) - c.v_obstacle);
+}
+/// The friction potential of contact c at the velocities v.
 template <int dim, class Contact>
 FrictionPotential<dim> friction_at(const Contact& c, const double* v, double eps) {
-  const Mat<dim> free = Mat<dim>::Identity() - c.fixed;
-  const Vec<dim> slip = free * (Eigen::Map<const Vec<dim>>(v + dim * c.node) - c.v_obstacle);
-  return friction_potential<dim>(slip, free, c.coefficient * c.impulse, eps);
+  return friction_potential<dim>(slip_at<dim>(c, v), Mat<dim>::Identity() - c.fixed, c.coefficient * c.impulse, eps);
 }
 
 }  // namespace
@@ -468,10 +471,8 @@ void ImplicitProblem<dim>::finish(::Vec v) {
     ReadArray x(v);
     for (const Constraint& c : constraints_) {
       if (!c.friction || c.impulse <= 0 || mass_[c.node] <= 0) continue;
-      const FrictionPotential<dim> f = friction_at<dim>(c, x.a, slip_floor_);
-      const Mat<dim> free = Mat<dim>::Identity() - c.fixed;
-      const Vec<dim> slip = free * (Eigen::Map<const Vec<dim>>(x.a + dim * c.node) - c.v_obstacle);
-      const double left = c.coefficient * c.impulse - f.gradient.norm();
+      const Vec<dim> slip = slip_at<dim>(c, x.a);
+      const double left = c.coefficient * c.impulse - friction_at<dim>(c, x.a, slip_floor_).gradient.norm();
       if (slip.norm() < slip_floor_ && mass_[c.node] * slip.norm() <= left)
         Eigen::Map<Vec<dim>>(owned + std::ptrdiff_t(c.node) * dof + 1) -= slip;
     }
