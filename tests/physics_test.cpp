@@ -448,11 +448,11 @@ void expect_slides_as_coulomb(const Slide& r, bool early_times = true) {
 TEST(Physics, BlockSlidesDownInclinedFrictionalPlane) { expect_slides_as_coulomb(slide_down_incline({})); }
 
 // The same, implicit at 10x the explicit CFL step (cfl dx / c_p with the P-wave speed
-// c_p = sqrt((lambda + 2 mu) / rho) = 36.7 m/s for E = 1e6 Pa, nu = 0.3: 1.09e-4 s), friction
-// applied after the solve from the normal impulse of the contact constraint. The issue's
+// c_p = sqrt((lambda + 2 mu) / rho) = 36.7 m/s for E = 1e6 Pa, nu = 0.3: 1.09e-4 s), the
+// friction in the solve with the contact's normal impulse lagged (implicit.cpp). The issue's
 // tolerance, 2 % of 1/2 a t^2, at the end (t = 0.35 s). The block leads the exact law by an
-// O(dt) velocity (about 2 a dt): measured 1.37 % at t = 0.35 s (4.6 % at t = 0.1 s, where s is
-// small), 0.51 % at 5x and 0.13 % at 1x the explicit step, the explicit run's figure.
+// O(dt) velocity: measured 0.68 % at t = 0.35 s (2.4 % at t = 0.1 s, where s is small; with
+// the friction after the solve, as before: 1.37 % and 4.6 %).
 TEST(Physics, ImplicitBlockSlidesDownInclinedFrictionalPlaneAt10xStep) {
   const double E = 1e6, nu = 0.3, rho = 1000;
   const double lambda = E * nu / ((1 + nu) * (1 - 2 * nu)), mu = E / (2 * (1 + nu));
