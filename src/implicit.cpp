@@ -247,13 +247,17 @@ implicit::ParticleLoop<dim> ImplicitProblem<dim>::particle_loop() const {
 
 template <int dim>
 bool ImplicitProblem<dim>::freeze(::Vec v) {
-  const implicit::ParticleLoop<dim> loop = particle_loop();
-  int any[2] = {implicit::freeze(loop, spread(v), frozen_.data()) ? 1 : 0, 0};
-  grid_.end_g2p();
-  for (const Constraint& c : constraints_) any[1] |= c.friction ? 1 : 0;
-  FIRN_MPI(MPI_Allreduce(MPI_IN_PLACE, any, 2, MPI_INT, MPI_MAX, grid_.comm()));
-  flow_frozen_ = any[0] != 0;
-  if (any[1]) {  // the normal impulses of the contacts (every rank takes part)
+  const StepInputs<dim>& in = *in_;
+  const bool flow = implicit::has_frozen_flow(in.materials);  // (the scene's: no MPI call)
+  if (flow) {
+    implicit::freeze(particle_loop(), spread(v), frozen_.data());
+    grid_.end_g2p();
+    flow_frozen_ = true;
+  }
+  int friction = 0;
+  for (const Constraint& c : constraints_) friction |= c.friction ? 1 : 0;
+  FIRN_MPI(MPI_Allreduce(MPI_IN_PLACE, &friction, 1, MPI_INT, MPI_MAX, grid_.comm()));
+  if (friction) {  // the normal impulses of the contacts (every rank takes part)
     if (!point_) point_ = create_vector(), scratch_ = create_vector();
     const bool first = !impulses_frozen_;
     if (first) predictor(point_, false);
@@ -269,7 +273,7 @@ bool ImplicitProblem<dim>::freeze(::Vec v) {
     }
     impulses_frozen_ = true;
   }
-  return any[0] || any[1];
+  return flow || friction;
 }
 
 template <int dim>
@@ -589,8 +593,8 @@ class ImplicitIntegrator final : public Integrator<dim> {
   /// again at the solution and solved again, implicit.lagged_solves solves in all, fewer if one
   /// starts converged (0 iterations: the frozen quantities hold at their own solution). Each
   /// solve has max_it (implicit.max_newton) Newton iterations. Measured at 10x the explicit dt
-  /// (tests/implicit_cli.py), 1 solve against 2: a column collapse's runout -24 % against
-  /// +6 % of the explicit run's, the snowball's mean Jp +35 % against -6 %: the impulses at the
+  /// (tests/implicit_cli.py), 1 solve against 2: a column collapse's runout -18 to -24 % against
+  /// +5 % of the explicit run's, the snowball's mean Jp +35 % against -9 %: the impulses at the
   /// predictor overestimate the friction; the second solve's come from the contact's reaction.
   void solve(SNESConvergedReason& reason, PetscInt& its) {
     const bool lagged = problem_->freeze(v_);

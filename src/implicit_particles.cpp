@@ -2,7 +2,9 @@
 // transfer_kernels.hpp: the same stencil, weights and velocity gradient as the explicit step.
 #include "implicit_particles.hpp"
 
+#include <algorithm>
 #include <limits>
+#include <variant>
 
 #include "transfer_kernels.hpp"
 
@@ -90,21 +92,25 @@ FIRN_INLINE void as_solved(const ParticleLoop<dim>& loop, const Model& model, st
 }  // namespace
 
 template <int dim>
-bool freeze(const ParticleLoop<dim>& loop, const double* local, double* frozen) {
+bool has_frozen_flow(const std::vector<Material<dim>>& materials) {
+  return std::any_of(materials.begin(), materials.end(), [](const Material<dim>& m) {
+    return std::visit([](const auto& model) { return detail::has_implicit_flow<std::decay_t<decltype(model)>>::value; }, m);
+  });
+}
+
+template <int dim>
+void freeze(const ParticleLoop<dim>& loop, const double* local, double* frozen) {
   const Particles<dim>& P = loop.particles;
-  bool any = false;
   for_each_particle(loop, [&](std::size_t p, const auto& model, auto&& stencil) {
     using Model = std::decay_t<decltype(model)>;
     if constexpr (detail::has_implicit_flow<Model>::value) {
       const Mat<dim> Fn = deformation(P, p);
       model.freeze_flow(Fn + loop.dt * stencil.gradient(local) * Fn, P.model_state(p), loop.dt,
                         frozen + flow_stride * p);
-      any = true;
     } else {
       (void)p, (void)model, (void)stencil;
     }
   });
-  return any;
 }
 
 template <int dim>
@@ -251,7 +257,8 @@ bool viscous_stress(const ParticleLoop<dim>& loop, double* stress) {
 }
 
 #define FIRN_INSTANTIATE(dim)                                                                          \
-  template bool freeze<dim>(const ParticleLoop<dim>&, const double*, double*);                        \
+  template bool has_frozen_flow<dim>(const std::vector<Material<dim>>&);                               \
+  template void freeze<dim>(const ParticleLoop<dim>&, const double*, double*);                        \
   template double strain_energy<dim>(const ParticleLoop<dim>&, const double*, double*);               \
   template void linearize<dim>(const ParticleLoop<dim>&, const double*, bool, double*, double, double*); \
   template void tangent_stress<dim>(const ParticleLoop<dim>&, const double*, const double*, double*); \

@@ -27,13 +27,19 @@ struct ParticleLoop {
   const double* frozen = nullptr;
 };
 
-/// Doubles per particle of the frozen plastic flow (the largest flow_width of the models).
-constexpr int flow_stride = 4;
+/// Doubles per particle of the frozen plastic flow (the largest flow_width of the models:
+/// Drucker-Prager's; as_solved checks it).
+constexpr int flow_stride = 3;
 
-/// Freeze, per particle of a model with a plastic flow in the solve (model.hpp, FrozenFlow),
-/// its return mapping at F_p(v) into `frozen`; true if this rank has such particles.
+/// True if a material of the scene has a plastic flow in the solve (model.hpp, FrozenFlow):
+/// the same on every rank.
 template <int dim>
-bool freeze(const ParticleLoop<dim>& loop, const double* local, double* frozen);
+bool has_frozen_flow(const std::vector<Material<dim>>& materials);
+
+/// Freeze, per particle of a model with a plastic flow in the solve, its return mapping at
+/// F_p(v) into `frozen`.
+template <int dim>
+void freeze(const ParticleLoop<dim>& loop, const double* local, double* frozen);
 
 /// sum_p V_p psi(F_p(v)) over this rank's particles (+inf if a model that cannot invert gets
 /// J <= 0: the line search then backs off), and if `stress` is not null, P(F_p(v)) (F_p^n)^T

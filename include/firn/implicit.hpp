@@ -117,6 +117,7 @@ class ImplicitProblem {
   const double* scatter_stress();
   void project(double* u) const;  // zero the constrained components
   implicit::ParticleLoop<dim> particle_loop() const;
+  void predictor(::Vec v, bool feasible) const;  // initial_guess(), or without the constraints
 
   Grid<dim>& grid_;
   ImplicitSpec spec_;
@@ -131,10 +132,9 @@ class ImplicitProblem {
   std::vector<double> block_inverse_, block_diagonal_;  // per owned node
   std::vector<double> raw_gradient_;             // the last gradient before projection
   std::vector<Constraint> constraints_;
-  void predictor(::Vec v, bool feasible) const;
   ::Vec point_ = nullptr, scratch_ = nullptr;  // freeze()'s predictor and gradient
-  bool impulses_frozen_ = false;               // freeze() ran in this solve
-  double slip_floor_ = 0; // the friction's smoothing speed, m/s
+  bool impulses_frozen_ = false;               // freeze() ran since set_dt()
+  double slip_floor_ = 0;                      // the friction's stick speed, m/s
 };
 
 /// The implicit integrator (time.integrator = "implicit"): SNES/KSP on an ImplicitProblem,

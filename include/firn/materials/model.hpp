@@ -30,7 +30,7 @@
 //   void kirchhoff_batch(const Mat* F, const double* s0, Mat* tau) const;  kirchhoff() of
 //                                                  kSvdBatch particles at once (the MLS P2G)
 // optionally, a plastic model's flow inside an implicit step (FrozenFlow below; see DruckerPrager):
-//   static constexpr int flow_width;               doubles of a frozen return mapping (<= 4)
+//   static constexpr int flow_width;               doubles of a frozen return mapping (<= 3)
 //   void freeze_flow(F, StateIn, dt, double* f) const;  the return mapping's outcome at a trial F
 //   double flow_energy(F, StateIn f) const;        the step's energy with that flow frozen, and
 //   Vec flow_principal_piola(sigma, StateIn f)     its principal stresses and their derivatives
@@ -139,7 +139,6 @@ struct has_implicit_flow<M, std::void_t<decltype(M::flow_width)>> : std::true_ty
 /// that principal_tangent() and the implicit loops take it as they take any model.
 template <class Model, int dim>
 struct FrozenFlow {
-  static constexpr bool allows_inversion = Model::allows_inversion;
   const Model& model;
   double energy(const Mat<dim>& F, StateIn frozen) const { return model.flow_energy(F, frozen); }
   Vec<dim> principal_piola(const Vec<dim>& sigma, StateIn frozen) const {
