@@ -448,20 +448,61 @@ FIRN_INLINE GradientSums<dim> gather_gradient(const Box<dim, Kernel>& box, const
   return s;
 }
 
-/// The particles of a G2P run whose return mapping is deferred to the model's clamp_batch
-/// (snow in 3-D on the fast path): collected kSvdBatch at a time, their trial F already stored.
+/// The particles of a G2P run whose return mapping is deferred to the model's batch
+/// (project_batch: snow and sand in 3-D on the fast path), after their trial F was stored,
+/// kSvdBatch at a time. A model with within_bounds_batch (snow) has every particle tested first,
+/// a batch at a time on the Gram matrices of the trial F (branch-free), and only those outside
+/// are queued; otherwise (sand, whose test is its strain) every particle is.
 template <class Model>
-struct DeferredClamps {
+struct DeferredProjections {
+  static constexpr bool tested = detail::has_batched_bounds<Model>::value;
+  [[maybe_unused]] GramBatch gram;
+  std::size_t candidate[kSvdBatch];
+  double* candidate_state[kSvdBatch];
+  int candidates = 0;
   std::size_t particle[kSvdBatch];
   double* state[kSvdBatch];
   int count = 0;
 
-  /// The batch's clamp (padded with identities, which stay as they are), F stored back, the
-  /// particles whose state changed counted as yielded.
-  void flush(const Model& model, double* F_all, G2PReport& report) {
+  /// Particle p, its trial F (already stored in F_all) and its state.
+  void add(std::size_t p, const Mat<3>& F, double* s, const Model& model, double* F_all, double dt,
+           G2PReport& report) {
+    if constexpr (tested) {
+      gram.set(candidates, F);
+      candidate[candidates] = p;
+      candidate_state[candidates++] = s;
+      if (candidates == kSvdBatch) test(model, F_all, dt, report);
+    } else {
+      (void)F;
+      queue(p, s, model, F_all, dt, report);
+    }
+  }
+
+  /// The candidates' test (padded with identities, which are inside); those outside queued.
+  void test(const Model& model, double* F_all, double dt, G2PReport& report) {
+    if (candidates == 0) return;
+    for (int l = candidates; l < kSvdBatch; ++l) gram.set(l, Mat<3>::Identity());
+    bool inside[kSvdBatch];
+    model.within_bounds_batch(gram, inside);
+    for (int l = 0; l < candidates; ++l)
+      if (!inside[l]) queue(candidate[l], candidate_state[l], model, F_all, dt, report);
+    candidates = 0;
+  }
+
+  void queue(std::size_t p, double* s, const Model& model, double* F_all, double dt, G2PReport& report) {
+    particle[count] = p;
+    state[count++] = s;
+    if (count == kSvdBatch) project(model, F_all, dt, report);
+  }
+
+  /// The queue's return mapping (padded with identities in a fresh state, left as they are), F
+  /// stored back, the particles whose first state slot changed counted as yielded.
+  void project(const Model& model, double* F_all, double dt, G2PReport& report) {
     if (count == 0) return;
     Mat<3> F[kSvdBatch];
-    double before[kSvdBatch], padding[kSvdBatch];
+    constexpr int padding_width = 4;  // doubles of state of a padding lane (snow 1, sand 1-2)
+    assert(state_width(model) <= padding_width);
+    double before[kSvdBatch], padding[kSvdBatch][padding_width];
     double* s[kSvdBatch];
     for (int l = 0; l < kSvdBatch; ++l) {
       if (l < count) {
@@ -470,16 +511,22 @@ struct DeferredClamps {
         before[l] = *state[l];
       } else {
         F[l].setIdentity();
-        padding[l] = 1;
-        s[l] = &padding[l];
+        initial_state(model, padding[l]);
+        s[l] = padding[l];
       }
     }
-    model.clamp_batch(F, s);
+    model.project_batch(F, s, dt);
     for (int l = 0; l < count; ++l) {
       Eigen::Map<Mat<3>>(F_all + 9 * particle[l]) = F[l];
       report.yielded += *state[l] != before[l];
     }
     count = 0;
+  }
+
+  /// The end of the run: what is still waiting, tested and projected.
+  void finish(const Model& model, double* F_all, double dt, G2PReport& report) {
+    if constexpr (tested) test(model, F_all, dt, report);
+    project(model, F_all, dt, report);
   }
 };
 
@@ -503,9 +550,10 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
     if (open_faces & (1u << (2 * d))) clamp_lower[d] = -std::numeric_limits<double>::infinity();
     if (open_faces & (1u << (2 * d + 1))) clamp_upper[d] = std::numeric_limits<double>::infinity();
   }
-  // 3-D snow on the fast path: the clamps batched (DeferredClamps), not one SVD per particle.
-  constexpr bool batched_clamp = fast && dim == 3 && detail::has_batched_clamp<Model, dim>::value;
-  [[maybe_unused]] DeferredClamps<Model> deferred;
+  // 3-D snow and sand on the fast path: the return mappings batched (DeferredProjections), not
+  // one SVD or strain series per particle.
+  constexpr bool batched_clamp = fast && dim == 3 && detail::has_batched_projection<Model, dim>::value;
+  [[maybe_unused]] DeferredProjections<Model> deferred;
   for (std::size_t p = begin; p < end; ++p) {
     const Eigen::Map<const Vec<dim>> x(&P.x[dim * p]), v(&P.v[dim * p]);
 
@@ -593,12 +641,8 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
     Vec<dim> v_new = v_grid;
     if constexpr (scheme == Transfer::flip) v_new = flip_blend * (Vec<dim>(v) + v_grid - v_old) + (1 - flip_blend) * v_grid;
     if constexpr (batched_clamp) {
-      // Inside the bounds: nothing to do; else the clamp waits for a batch (below, after F is
-      // stored), and the checks look at the trial F, which the clamp keeps finite and J > 0.
-      if (!model.within_bounds(F_new)) {
-        deferred.particle[deferred.count] = p;
-        deferred.state[deferred.count++] = &P.model_state(p)[0];
-      }
+      // The test and the clamp wait for a batch (below, after F is stored); the checks look at
+      // the trial F, which the clamp keeps finite and J > 0.
     } else if constexpr (detail::has_state<Model>::value) {
       // A return mapping that yields changes the plastic state (its first slot): counted.
       const StateOut state = P.model_state(p);
@@ -644,10 +688,9 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
     } else if constexpr (detail::has_project<Model, dim>::value || detail::has_timed_project<Model, dim>::value) {
       for (int k = 0; k < nm; ++k) P.F[nm * p + k] = F_new.data()[k];  // the return mapping's F
     }
-    if constexpr (batched_clamp)
-      if (deferred.count == kSvdBatch) deferred.flush(model, P.F.data(), report);
+    if constexpr (batched_clamp) deferred.add(p, F_new, &P.model_state(p)[0], model, P.F.data(), dt, report);
   }
-  if constexpr (batched_clamp) deferred.flush(model, P.F.data(), report);
+  if constexpr (batched_clamp) deferred.finish(model, P.F.data(), dt, report);
   report.max_speed = std::sqrt(max_speed2);
 }
 

@@ -669,6 +669,66 @@ TEST(LogSpdModerate, MatchesSvd3D) {
   std::printf("  log_spd_moderate vs the SVD: worst %.1f eps of the strain\n", worst);
 }
 
+// hencky_batch (sand's strain, 8 at once) is log_spd_moderate(F F^T, 0.5) lane by lane: the same
+// strains to 4 eps (vector code may fuse other multiply-adds), the same lanes declined (det <= 0,
+// log strains beyond the series' limit: E left untouched), and a matrix's result bitwise the
+// same whatever its neighbours (strains of 1e-5 to 0.4 side by side, so the lanes take 2 to 16
+// terms).
+TEST(HenckyBatch, MatchesLogSpdModerate3D) {
+  std::mt19937 rng(39);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::vector<Mat<3>> all;
+  for (int i = 0; i < 4000; ++i) {
+    const double amp = i % 4 == 0 ? 1e-5 * u(rng) : (i % 4 == 1 ? 0.05 * u(rng) : 0.4 * u(rng));
+    Vec<3> log_sigma;
+    for (int k = 0; k < 3; ++k) log_sigma(k) = amp * (2 * u(rng) - 1);
+    Mat<3> F = with_singular<3>(rng, Vec<3>(log_sigma.array().exp()));
+    if (i % 97 == 5) F.col(0) *= -1;  // inverted
+    all.push_back(F);
+  }
+  auto run = [](const std::vector<Mat<3>>& Fs, std::vector<Mat<3>>& E, std::vector<char>& ok) {
+    E.assign(Fs.size(), Mat<3>::Constant(7.0));
+    ok.assign(Fs.size(), 0);
+    for (std::size_t i = 0; i < Fs.size(); i += firn::kSvdBatch) {
+      double det[firn::kSvdBatch];
+      bool k[firn::kSvdBatch];
+      for (int l = 0; l < firn::kSvdBatch; ++l) det[l] = Fs[i + l].determinant();
+      firn::hencky_batch(&Fs[i], det, &E[i], k);
+      for (int l = 0; l < firn::kSvdBatch; ++l) ok[i + l] = k[l];
+    }
+  };
+  std::vector<Mat<3>> E;
+  std::vector<char> ok;
+  run(all, E, ok);
+  int taken = 0, declined = 0;
+  double worst = 0;
+  for (std::size_t i = 0; i < all.size(); ++i) {
+    Mat<3> ref;
+    const bool ref_ok = all[i].determinant() > 0 && firn::log_spd_moderate(all[i] * all[i].transpose(), ref, 0.5);
+    ASSERT_EQ(bool(ok[i]), ref_ok) << "F =\n" << all[i];
+    if (!ok[i]) {
+      EXPECT_TRUE(E[i] == Mat<3>::Constant(7.0));
+      ++declined;
+      continue;
+    }
+    ++taken;
+    worst = std::max(worst, (E[i] - ref).norm() / kEps);
+    EXPECT_LT((E[i] - ref).norm(), 4 * kEps) << "F =\n" << all[i];
+    EXPECT_TRUE(E[i] == E[i].transpose());
+  }
+  EXPECT_GT(taken, 2500);
+  EXPECT_GT(declined, 200);
+  std::vector<Mat<3>> shifted(all.begin() + 5, all.end()), E2;
+  shifted.insert(shifted.end(), all.begin(), all.begin() + 5);
+  std::vector<char> ok2;
+  run(shifted, E2, ok2);
+  for (std::size_t i = 0; i < shifted.size(); ++i) {
+    const std::size_t j = (i + 5) % all.size();
+    EXPECT_TRUE(ok2[i] == ok[j] && E2[i] == E[j]) << "F =\n" << shifted[i];
+  }
+  std::printf("  hencky_batch vs log_spd_moderate: worst %.1f eps\n", worst);
+}
+
 // exp_symmetric_small (sand's return to the cone without an SVD) against the exponential from
 // Eigen's symmetric eigensolver, for |A|_F up to 1; it must decline beyond. Tolerance 100 eps
 // relative (the eigensolver's own rounding is a few tens of eps).
@@ -705,10 +765,29 @@ TEST(ExpSymmetricSmall, MatchesEigenSolver3D) {
   std::printf("  exp_symmetric_small vs the eigensolver: worst %.1f eps\n", worst);
 }
 
+// The batched test (3-D; the fast G2P's), for one F: F in lane l % kSvdBatch, its neighbours
+// 1.5 I (outside the snow bounds) and the identity (inside).
+bool within_batch(const Mat<3>& F, double lo, double hi, int l) {
+  firn::GramBatch g;
+  for (int k = 0; k < firn::kSvdBatch; ++k) g.set(k, k % 2 ? Mat<3>(1.5 * Mat<3>::Identity()) : Mat<3>::Identity());
+  g.set(l % firn::kSvdBatch, F);
+  bool inside[firn::kSvdBatch];
+  firn::singular_values_within_batch(g, lo, hi, inside);
+  return inside[l % firn::kSvdBatch];
+}
+
 // singular_values_within (the test that lets snow skip the SVD) agrees with the SVD away from
-// the bounds, in 2-D and 3-D, for F near the snow bounds [0.975, 1.0075] and far off.
-template <int dim>
+// the bounds, in 2-D and 3-D, for F near the snow bounds [0.975, 1.0075] and far off; in 3-D
+// so does the batched test (`batch`).
+template <int dim, bool batch = false>
 void within_matches_svd(unsigned seed) {
+  int calls = 0;
+  auto within = [&](const Mat<dim>& F, double l, double h) {
+    if constexpr (batch)
+      return within_batch(F, l, h, calls++);
+    else
+      return firn::singular_values_within<dim>(F, l, h);
+  };
   std::mt19937 rng(seed);
   std::uniform_real_distribution<double> u(0, 1);
   const double lo = 0.975, hi = 1.0075;
@@ -718,7 +797,7 @@ void within_matches_svd(unsigned seed) {
     for (int k = 0; k < dim; ++k) sigma(k) = i % 4 == 0 ? 3 * u(rng) - 1 : 0.96 + 0.06 * u(rng);
     const Mat<dim> F = with_singular<dim>(rng, sigma);
     const Vec<dim> s = firn::svd_rotations<dim>(F).sigma.cwiseAbs();  // sigma may be < 0
-    const bool in = firn::singular_values_within<dim>(F, lo, hi);
+    const bool in = within(F, lo, hi);
     const double margin = 1e-12;
     if (s.minCoeff() > lo + margin && s.maxCoeff() < hi - margin) {
       EXPECT_TRUE(in) << "sigma " << s.transpose();
@@ -730,21 +809,22 @@ void within_matches_svd(unsigned seed) {
   }
   EXPECT_GT(inside, 1000);
   EXPECT_GT(outside, 1000);
-  EXPECT_TRUE(firn::singular_values_within<dim>(Mat<dim>::Identity(), lo, hi));
-  EXPECT_FALSE(firn::singular_values_within<dim>(Mat<dim>::Zero(), lo, hi));
+  EXPECT_TRUE(within(Mat<dim>::Identity(), lo, hi));
+  EXPECT_FALSE(within(Mat<dim>::Zero(), lo, hi));
   // A reflection has singular values 1 but is no elastic snow state: within() only looks at
   // |sigma| (inversion is the caller's check).
   Mat<dim> refl = Mat<dim>::Identity();
   refl(0, 0) = -1;
-  EXPECT_TRUE(firn::singular_values_within<dim>(refl, lo, hi));
+  EXPECT_TRUE(within(refl, lo, hi));
   // Bounds that exclude 1 (the quick accepts around the identity must not fire).
-  EXPECT_FALSE(firn::singular_values_within<dim>(Mat<dim>::Identity(), 1.1, 1.2));
-  EXPECT_FALSE(firn::singular_values_within<dim>(Mat<dim>::Identity(), 0.8, 0.9));
-  EXPECT_TRUE(firn::singular_values_within<dim>(Mat<dim>(1.15 * Mat<dim>::Identity()), 1.1, 1.2));
+  EXPECT_FALSE(within(Mat<dim>::Identity(), 1.1, 1.2));
+  EXPECT_FALSE(within(Mat<dim>::Identity(), 0.8, 0.9));
+  EXPECT_TRUE(within(Mat<dim>(1.15 * Mat<dim>::Identity()), 1.1, 1.2));
   // Exactly on a bound: not strictly inside.
-  EXPECT_FALSE(firn::singular_values_within<dim>(Mat<dim>(lo * Mat<dim>::Identity()), lo, hi));
+  EXPECT_FALSE(within(Mat<dim>(lo * Mat<dim>::Identity()), lo, hi));
 }
 TEST(SingularValuesWithin, MatchesSvd2D) { within_matches_svd<2>(36); }
 TEST(SingularValuesWithin, MatchesSvd3D) { within_matches_svd<3>(37); }
+TEST(SingularValuesWithin, BatchMatchesSvd3D) { within_matches_svd<3, true>(38); }
 
 }  // namespace

@@ -245,7 +245,7 @@ TEST(SnowClampBatch, MatchesClamp3D) {
       state[l] = &Jp[l];
       if (!m.within_bounds(ref[l])) m.clamp(ref[l], Jp_ref[l]);
     }
-    m.clamp_batch(F, state);
+    m.project_batch(F, state);
     for (int l = 0; l < firn::kSvdBatch; ++l) {
       EXPECT_LT((F[l] - ref[l]).norm(), 1e-13) << "F_ref =\n" << ref[l];
       EXPECT_NEAR(Jp[l], Jp_ref[l], 1e-13);
@@ -259,6 +259,36 @@ TEST(SnowClampBatch, MatchesClamp3D) {
   }
   EXPECT_GT(clamped, 300);
   EXPECT_GT(unchanged, 50);
+}
+
+// The batched clamp's result for a particle does not depend on its neighbours in the batch (the
+// fast G2P batches particles differently on every rank count): the same trials in rotated
+// positions give the same F and J_P, bitwise.
+TEST(SnowClampBatch, LanesIndependent3D) {
+  const Snow<3> m = make_snow<3>();
+  std::mt19937 rng(59);
+  constexpr int n = 8 * firn::kSvdBatch;
+  std::vector<Mat<3>> trial(n);
+  for (int i = 0; i < n; ++i) trial[i] = random_F<3>(rng, i % 3 ? 0.1 : 0.01);
+  auto clamp_all = [&](int shift, std::vector<Mat<3>>& F, std::vector<double>& Jp) {
+    F.assign(n, Mat<3>());
+    Jp.assign(n, 0.9);
+    for (int i = 0; i < n; ++i) F[i] = trial[(i + shift) % n];
+    std::vector<double*> state(n);
+    for (int i = 0; i < n; ++i) state[i] = &Jp[i];
+    for (int i = 0; i < n; i += firn::kSvdBatch) m.project_batch(&F[i], &state[i]);
+  };
+  std::vector<Mat<3>> F0, F1;
+  std::vector<double> J0, J1;
+  clamp_all(0, F0, J0);
+  clamp_all(3, F1, J1);
+  int changed = 0;
+  for (int i = 0; i < n; ++i) {
+    const int j = (i + 3) % n;  // F1[i] is trial[j]
+    EXPECT_TRUE(F1[i] == F0[j] && J1[i] == J0[j]) << "trial =\n" << trial[j];
+    changed += !(F0[j] == trial[j]);
+  }
+  EXPECT_GT(changed, n / 2);
 }
 
 // Snow's batched stress (the fast P2G's in 3-D) is kirchhoff() particle by particle: hardened
@@ -544,6 +574,53 @@ TEST(DruckerPragerSpatial, MatchesPrincipal3D) {
   EXPECT_TRUE(F == Mat<3>(Vec<3>(std::exp(0.5), 1.0, std::exp(-0.5)).asDiagonal()));
   std::printf("  spatial vs principal return mapping: inside %d, volume back %d, cone %d, tip %d\n", kinds[0],
               kinds[1], kinds[2], kinds[3]);
+}
+
+// Sand's batches (the fast transfers' paths in 3-D) give what the particle-by-particle calls
+// give: project_batch what project() gives (F to 1e-13 of |F|, state to 1e-13) on every branch,
+// with the volume correction, mu(I) and strains beyond the series (the SVD's path), and
+// kirchhoff_batch what kirchhoff() gives (1e-13 of the modulus). Both are the same arithmetic up
+// to the multiply-adds vector code fuses; a wrong lane, branch or state slot is off by the
+// plastic increment (>= 1e-6).
+TEST(DruckerPragerBatch, MatchesScalar3D) {
+  std::mt19937 rng(96);
+  std::uniform_real_distribution<double> u(0, 1);
+  int moved = 0, beyond = 0;
+  for (int variant = 0; variant < 3; ++variant) {
+    DruckerPrager<3> m = make_sand<3>(variant == 1 ? 100.0 : 0.0);
+    m.volume_correction = variant == 1;
+    if (variant == 2) m.mu_s = std::sin(30 * kPi / 180);
+    const double dt = 1e-4, modulus = m.lambda + 2 * m.mu;
+    for (int batch = 0; batch < 100; ++batch) {
+      Mat<3> F[firn::kSvdBatch], ref[firn::kSvdBatch], tau[firn::kSvdBatch];
+      double state[firn::kSvdBatch][2], ref_state[firn::kSvdBatch][2];
+      double* s[firn::kSvdBatch];
+      for (int l = 0; l < firn::kSvdBatch; ++l) {
+        F[l] = random_F<3>(rng, l % 3 == 0 ? 0.002 : 0.05);
+        if (l == 7 && batch % 4 == 0) F[l] = Vec<3>(std::exp(0.5), 1.0, std::exp(-0.45)).asDiagonal() * F[l];
+        state[l][0] = ref_state[l][0] = 1.0 + 0.01 * l;
+        state[l][1] = ref_state[l][1] = m.volume_correction && l % 2 ? 0.02 * u(rng) : 0.0;
+        s[l] = state[l];
+        ref[l] = F[l];
+        m.project(ref[l], firn::StateOut(ref_state[l], m.state_width()), dt);
+      }
+      m.kirchhoff_batch(F, nullptr, tau);
+      for (int l = 0; l < firn::kSvdBatch; ++l)
+        EXPECT_LT((tau[l] - m.kirchhoff(F[l], Mat<3>::Zero(), firn::StateIn(state[l], 1))).norm(), 1e-13 * modulus)
+            << "F =\n" << F[l];
+      const Mat<3> F7 = F[7];
+      m.project_batch(F, s, dt);
+      beyond += !m.spatial_hencky(F7, F7.determinant(), tau[0]);
+      for (int l = 0; l < firn::kSvdBatch; ++l) {
+        EXPECT_LT((F[l] - ref[l]).norm(), 1e-13 * ref[l].norm()) << "variant " << variant << ", lane " << l;
+        EXPECT_NEAR(state[l][0], ref_state[l][0], 1e-13);
+        EXPECT_NEAR(state[l][1], ref_state[l][1], 1e-13);
+        moved += state[l][0] != 1.0 + 0.01 * l;
+      }
+    }
+  }
+  EXPECT_GT(moved, 500);  // the batches yielded
+  EXPECT_GT(beyond, 50);  // and took the SVD's path
 }
 
 // The plastic flow an implicit step solves with (DruckerPrager::freeze_flow, FrozenFlow in

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "firn/materials/model.hpp"
+#include "firn/svd_batch.hpp"
 
 namespace firn {
 
@@ -201,15 +202,39 @@ struct DruckerPrager {
 
   Mat<dim> kirchhoff(const Mat<dim>& F, const Mat<dim>& /*grad_v*/, StateIn /*state*/) const {
     Mat<dim> E;
-    if (spatial_hencky(F, F.determinant(), E)) {  // tau = 2 mu E + lambda tr(E) I
-      Mat<dim> tau = (2 * mu) * E;
-      tau.diagonal().array() += lambda * E.trace();
-      return tau;
-    }
+    if (spatial_hencky(F, F.determinant(), E)) return hencky_kirchhoff(E);
+    return principal_kirchhoff(F);
+  }
+  /// tau = 2 mu E + lambda tr(E) I at the spatial Hencky strain E.
+  Mat<dim> hencky_kirchhoff(const Mat<dim>& E) const {
+    Mat<dim> tau = (2 * mu) * E;
+    tau.diagonal().array() += lambda * E.trace();
+    return tau;
+  }
+  /// The same on the SVD of F (any strain, 2-D).
+  Mat<dim> principal_kirchhoff(const Mat<dim>& F) const {
     const SVD<dim> s = svd_rotations<dim>(F);
     const Vec<dim> eps = s.sigma.array().log();
     return s.U * principal_kirchhoff(eps).asDiagonal() * s.U.transpose();
   }
+  /// kirchhoff() of kSvdBatch particles at once (3-D: the strains by hencky_batch), the same per
+  /// particle to round-off; the fast P2G computes a block's stresses with it before their
+  /// stencil loops. (s0: the first state slot, unused: the stress is elastic in F.)
+  void kirchhoff_batch(const Mat<dim>* F, const double* /*s0*/, Mat<dim>* tau) const {
+    const HenckyBatch h(F);
+    for (int l = 0; l < kSvdBatch; ++l) tau[l] = h.ok[l] ? hencky_kirchhoff(h.E[l]) : principal_kirchhoff(F[l]);
+  }
+  /// The spatial Hencky strains of kSvdBatch F (hencky_batch; ok[l] false: take the SVD).
+  struct HenckyBatch {
+    static_assert(dim == 3, "HenckyBatch: 3-D (2-D takes the closed-form SVD)");
+    double det[kSvdBatch];
+    Mat<dim> E[kSvdBatch];
+    bool ok[kSvdBatch];
+    explicit HenckyBatch(const Mat<dim>* F) {
+      for (int l = 0; l < kSvdBatch; ++l) det[l] = F[l].determinant();
+      hencky_batch(F, det, E, ok);
+    }
+  };
 
   /// The cone at friction angle phi in the return mapping's terms: alpha, k = (d lambda + 2 mu) /
   /// (2 mu) alpha (the tr-coefficient of delta_gamma) and kc = k_c / (2 mu). Kept for the last
@@ -281,10 +306,35 @@ struct DruckerPrager {
     project_principal(F, plastic, gain, dt);
   }
 
-  bool project_spatial(Mat<dim>& F, double& plastic, double& gain, double dt) const {
+  // (Out of line, as project_on_strain below: inlined into a caller that knows the model's
+  // constants, the series and products got other multiply-adds fused than elsewhere.)
+  [[gnu::noinline]] bool project_spatial(Mat<dim>& F, double& plastic, double& gain, double dt) const {
     const double det = F.determinant();
     Mat<dim> E;
-    if (!spatial_hencky(F, det, E)) return false;
+    return spatial_hencky(F, det, E) && project_on_strain(F, det, E, plastic, gain, dt);
+  }
+
+  /// project() of kSvdBatch trial F at once (3-D: the strains by hencky_batch, then the return
+  /// mapping particle by particle), the same per particle to round-off; s[l] points to F[l]'s
+  /// state (its v_c in s[l][1] when the volume correction is on). The fast G2P defers its sand
+  /// particles to it, a batch at a time, and checks their health on the trial F (finite, J > 0:
+  /// the mapping keeps both).
+  void project_batch(Mat<dim>* F, double* const* s, double dt) const {
+    const HenckyBatch h(F);
+    for (int l = 0; l < kSvdBatch; ++l) {
+      double no_gain = 0;
+      double& gain = volume_correction ? s[l][1] : no_gain;
+      if (!(h.ok[l] && project_on_strain(F[l], h.det[l], h.E[l], s[l][0], gain, dt)))
+        project_principal(F[l], s[l][0], gain, dt);
+    }
+  }
+
+  /// project_spatial() once the strain E = spatial_hencky(F) is known (det = det F); false
+  /// (nothing changed) where the exponential's series declines: take project_principal().
+  /// Out of line: one compiled copy for every caller (project(), project_batch()), so that the
+  /// same strain maps to the same F bit for bit wherever it is called from (inlined copies may
+  /// fuse their multiply-adds differently).
+  [[gnu::noinline]] bool project_on_strain(Mat<dim>& F, double det, Mat<dim> E, double& plastic, double& gain, double dt) const {
     const double vc = volume_correction ? gain : 0.0;
     const double tr_trial = E.trace(), tr = tr_trial + vc;  // the corrected trial strain's trace
     Mat<dim> dev = E;
@@ -299,7 +349,8 @@ struct DruckerPrager {
       case Return::radial: {
         Mat<dim> X;
         if (!exp_symmetric_small(-r.scale * dev, X)) return false;
-        Fn = std::exp(vc / dim) * (X * F);
+        Fn = X * F;
+        if (vc != 0) Fn *= std::exp(vc / dim);  // (without a volume to give back: no exp call)
         break;
       }
       case Return::tip:

@@ -22,11 +22,13 @@
 //   void project(Mat& F, StateOut) const;          return mapping after the F update, or
 //   void project(Mat& F, StateOut, double dt) const;  the same for a rate-dependent mapping
 //                                                  (dt: the step's length; mu(I) sand)
-// optionally, with project(F, StateOut), a 3-D batch of its cold path (snow's clamp):
-//   bool within_bounds(const Mat& F) const;        true: project() would leave F as it is
-//   void clamp_batch(Mat* F, double* const* s0) const;  project() of kSvdBatch F at once (s0[l]:
-//                                                  the first state slot of F[l]), the particles'
+// optionally, with project(), its 3-D batch (snow's clamp, sand's return mapping):
+//   void project_batch(Mat* F, double* const* s, double dt) const;  project() of kSvdBatch F at
+//                                                  once (s[l]: the state of F[l]), the particles'
 //                                                  health checked on the trial F (see Snow)
+//   void within_bounds_batch(const GramBatch&, bool* inside) const;  optional with it: inside[l]:
+//                                                  project() would leave F[l] as it is (decided
+//                                                  on C = F^T F), so only the others are batched
 //   void kirchhoff_batch(const Mat* F, const double* s0, Mat* tau) const;  kirchhoff() of
 //                                                  kSvdBatch particles at once (the MLS P2G)
 // optionally, a plastic model's flow inside an implicit step (FrozenFlow below; see DruckerPrager):
@@ -103,6 +105,8 @@ inline Lame lame_parameters(const ParameterValues& p) {
 
 // --- The defaults of the optional members -----------------------------------------------------
 
+struct GramBatch;  // svd_batch.hpp
+
 namespace detail {
 template <class M, class = void>
 struct has_state : std::false_type {};
@@ -121,13 +125,17 @@ struct has_timed_project<
     M, dim, std::void_t<decltype(std::declval<const M&>().project(std::declval<Mat<dim>&>(), StateOut(), 0.0))>>
     : std::true_type {};
 template <class M, int dim, class = void>
-struct has_batched_clamp : std::false_type {};
+struct has_batched_projection : std::false_type {};
 template <class M, int dim>
-struct has_batched_clamp<
-    M, dim,
-    std::void_t<decltype(std::declval<const M&>().within_bounds(std::declval<const Mat<dim>&>())),
-                decltype(std::declval<const M&>().clamp_batch(std::declval<Mat<dim>*>(), std::declval<double* const*>()))>>
+struct has_batched_projection<M, dim,
+                              std::void_t<decltype(std::declval<const M&>().project_batch(
+                                  std::declval<Mat<dim>*>(), std::declval<double* const*>(), 0.0))>>
     : std::true_type {};
+template <class M, class = void>
+struct has_batched_bounds : std::false_type {};
+template <class M>
+struct has_batched_bounds<M, std::void_t<decltype(std::declval<const M&>().within_bounds_batch(
+                                 std::declval<const GramBatch&>(), std::declval<bool*>()))>> : std::true_type {};
 template <class M, class = void>
 struct has_implicit_flow : std::false_type {};
 template <class M>

@@ -104,19 +104,29 @@ struct Snow {
   }
   /// True when every singular value of F is inside the bounds: project() leaves F as it is.
   bool within_bounds(const Mat<dim>& F) const { return singular_values_within<dim>(F, 1 - theta_c, 1 + theta_s); }
+  /// within_bounds() of kSvdBatch trial F_E at once, from their Gram matrices (3-D; the fast
+  /// G2P's test, before project_batch).
+  void within_bounds_batch(const GramBatch& g, bool* inside) const {
+    singular_values_within_batch(g, 1 - theta_c, 1 + theta_s, inside);
+  }
 
   /// The clamp itself, out of line: the cold path of project().
   [[gnu::noinline]] void clamp(Mat<dim>& F, double& J_P) const { clamp_with(svd_rotations<dim>(F), F, J_P); }
 
-  /// clamp() of kSvdBatch trial F_E at once (3-D: svd3_batch), the same per matrix; J_P[l] the
-  /// state of F[l]. The fast G2P defers the particles that fail within_bounds() to it (a batch
-  /// costs about what two scalar SVDs do). It may check their health (finite, J > 0) on the
-  /// trial F: the clamp keeps both (an inverted trial is left as it is).
-  void clamp_batch(Mat<dim>* F, double* const* J_P) const {
-    static_assert(dim == 3, "clamp_batch: 3-D (the 2-D SVD is closed form)");
-    SVD<dim> s[kSvdBatch];
-    svd3_batch(F, s);
-    for (int l = 0; l < kSvdBatch; ++l) clamp_with(s[l], F[l], *J_P[l]);
+  /// clamp() of kSvdBatch trial F_E at once (3-D: clamp_singular_values_batch, SIMD lanes), the
+  /// same per matrix to round-off; J_P[l] the state of F[l]. The fast G2P defers the particles
+  /// that fail within_bounds_batch() to it (a batch costs about what one scalar SVD does). It may check
+  /// their health (finite, J > 0) on the trial F: the clamp keeps both (an inverted trial is left
+  /// as it is).
+  void project_batch(Mat<dim>* F, double* const* J_P, double /*dt*/ = 0) const {
+    static_assert(dim == 3, "project_batch: 3-D (the 2-D SVD is closed form)");
+    double ratio[kSvdBatch];
+    bool changed[kSvdBatch], scalar[kSvdBatch];
+    clamp_singular_values_batch(F, 1 - theta_c, 1 + theta_s, ratio, changed, scalar);
+    for (int l = 0; l < kSvdBatch; ++l) {
+      if (scalar[l]) clamp(F[l], *J_P[l]);  // entries the batch does not take (see JacobiBatch)
+      if (changed[l]) *J_P[l] *= ratio[l];
+    }
   }
 
   /// The clamp on the SVD s of F.
