@@ -552,7 +552,7 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
   }
   // 3-D snow and sand on the fast path: the return mappings batched (DeferredProjections), not
   // one SVD or strain series per particle.
-  constexpr bool batched_clamp = fast && dim == 3 && detail::has_batched_projection<Model, dim>::value;
+  constexpr bool batched_projection = fast && dim == 3 && detail::has_batched_projection<Model, dim>::value;
   [[maybe_unused]] DeferredProjections<Model> deferred;
   for (std::size_t p = begin; p < end; ++p) {
     const Eigen::Map<const Vec<dim>> x(&P.x[dim * p]), v(&P.v[dim * p]);
@@ -640,9 +640,9 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
     }
     Vec<dim> v_new = v_grid;
     if constexpr (scheme == Transfer::flip) v_new = flip_blend * (Vec<dim>(v) + v_grid - v_old) + (1 - flip_blend) * v_grid;
-    if constexpr (batched_clamp) {
-      // The test and the clamp wait for a batch (below, after F is stored); the checks look at
-      // the trial F, which the clamp keeps finite and J > 0.
+    if constexpr (batched_projection) {
+      // The return mapping waits for a batch (below, after F is stored); the checks look at the
+      // trial F, which the mapping keeps finite and J > 0.
     } else if constexpr (detail::has_state<Model>::value) {
       // A return mapping that yields changes the plastic state (its first slot): counted.
       const StateOut state = P.model_state(p);
@@ -688,9 +688,9 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
     } else if constexpr (detail::has_project<Model, dim>::value || detail::has_timed_project<Model, dim>::value) {
       for (int k = 0; k < nm; ++k) P.F[nm * p + k] = F_new.data()[k];  // the return mapping's F
     }
-    if constexpr (batched_clamp) deferred.add(p, F_new, &P.model_state(p)[0], model, P.F.data(), dt, report);
+    if constexpr (batched_projection) deferred.add(p, F_new, &P.model_state(p)[0], model, P.F.data(), dt, report);
   }
-  if constexpr (batched_clamp) deferred.finish(model, P.F.data(), dt, report);
+  if constexpr (batched_projection) deferred.finish(model, P.F.data(), dt, report);
   report.max_speed = std::sqrt(max_speed2);
 }
 

@@ -200,7 +200,8 @@ double largest_relative_difference(const double* a, const double* b, std::size_t
 }
 
 template <int dim>
-void expect_fast_path_matches_reference(const std::string& toml, Transfer scheme, std::vector<std::string> overrides) {
+void expect_fast_path_matches_reference(const std::string& toml, Transfer scheme, std::vector<std::string> overrides,
+                                        bool plastic = false) {
   overrides.push_back(std::string("physics.transfer=\"") + to_string(scheme) + "\"");
   const Scene scene = test::scene_from(toml, overrides);
   Simulation<dim> sim(PETSC_COMM_WORLD, scene);
@@ -252,6 +253,7 @@ void expect_fast_path_matches_reference(const std::string& toml, Transfer scheme
   EXPECT_EQ(ra.left_owned, rb.left_owned);
   EXPECT_EQ(ra.bad_particle, rb.bad_particle);
   EXPECT_EQ(ra.yielded, rb.yielded);
+  if (plastic) EXPECT_GT(test::allsum(double(ra.yielded)), 0.0) << "nothing yielded: the return mapping was not compared";
   EXPECT_NEAR(ra.max_speed, rb.max_speed, tol * rb.max_speed);
   EXPECT_LE(largest_relative_difference<dim>(a.x.data(), b.x.data(), a.x.size()), tol) << "x";
   EXPECT_LE(largest_relative_difference<dim>(a.v.data(), b.v.data(), a.v.size()), tol) << "v";
@@ -292,7 +294,21 @@ TEST(FastPath, CubicMatchesReference3D) {
 TEST(FastPath, SnowMatchesReference3D) {
   expect_fast_path_matches_reference<3>(moving_3d, Transfer::mls,
                                         {"materials.jelly.model=\"snow\"", "materials.jelly.critical_compression=0.001",
-                                         "materials.jelly.critical_stretch=0.001"});
+                                         "materials.jelly.critical_stretch=0.001"},
+                                        true);
+}
+
+// Sand in 3-D: the fast G2P defers its return mappings to project_batch and the MLS P2G takes
+// its stresses from kirchhoff_batch (the strain's series 8 at a time); the reference path maps
+// each particle alone. A weak friction angle makes the moving bodies yield within the first steps.
+TEST(FastPath, SandMatchesReference3D) {
+  for (Transfer s : {Transfer::mls, Transfer::apic}) {
+    SCOPED_TRACE(to_string(s));
+    expect_fast_path_matches_reference<3>(moving_3d, s,
+                                          {"materials.jelly.model=\"drucker_prager\"", "materials.jelly.friction_angle=5.0",
+                                           "materials.jelly.volume_correction=true"},
+                                          true);
+  }
 }
 
 template <int dim>
