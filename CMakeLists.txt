@@ -117,9 +117,9 @@ foreach(lib firn_scene firn_io firn_core)
     target_compile_options(${lib} PUBLIC -march=native)
   endif()
   # The batched kernels' 8-lane vectors (include/firn/svd_batch.hpp) never cross a call that is
-  # not inlined, so GCC's note that their calling convention differs without AVX-512
+  # not inlined, so the compilers' note that their calling convention differs without AVX-512
   # (FIRN_NATIVE=OFF) does not concern Firn.
-  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
     target_compile_options(${lib} PUBLIC -Wno-psabi)
   endif()
 endforeach()
