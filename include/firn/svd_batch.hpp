@@ -49,7 +49,7 @@ typedef long long LaneMask __attribute__((vector_size(8 * kSvdBatch)));
 /// std::max(a, b) lane by lane (its NaN behaviour too: b only where a < b).
 [[gnu::always_inline]] inline LaneDoubles lane_max(LaneDoubles a, LaneDoubles b) { return select(a < b, b, a); }
 [[gnu::always_inline]] inline LaneDoubles lane_sqrt(LaneDoubles x) {
-  Eigen::Array<double, kSvdBatch, 1> a;  // (Eigen's packet square root: one instruction)
+  Eigen::Array<double, kSvdBatch, 1> a;  // (Eigen's packet square root, whole lanes at once)
   std::memcpy(a.data(), &x, sizeof x);
   a = a.sqrt();
   std::memcpy(&x, a.data(), sizeof x);

@@ -115,7 +115,7 @@ struct Snow {
 
   /// clamp() of kSvdBatch trial F_E at once (3-D: clamp_singular_values_batch, SIMD lanes), the
   /// same per matrix to round-off; J_P[l] the state of F[l]. The fast G2P defers the particles
-  /// that fail within_bounds_batch() to it (a batch costs about what one scalar SVD does). It may check
+  /// that fail within_bounds_batch() to it. It may check
   /// their health (finite, J > 0) on the trial F: the clamp keeps both (an inverted trial is left
   /// as it is).
   void project_batch(Mat<dim>* F, double* const* J_P, double /*dt*/ = 0) const {
