@@ -576,7 +576,6 @@ TEST(DruckerPragerSpatial, MatchesPrincipal3D) {
               kinds[1], kinds[2], kinds[3]);
 }
 
-#ifdef __AVX512F__  // (the batches exist only there: see DruckerPrager::kirchhoff_batch)
 // Sand's batches (the fast transfers' paths in 3-D) give what the particle-by-particle calls
 // give: project_batch what project() gives (F to 1e-13 of |F|, state to 1e-13) on every branch,
 // with the volume correction, mu(I) and strains beyond the series (the SVD's path), and
@@ -623,7 +622,6 @@ TEST(DruckerPragerBatch, MatchesScalar3D) {
   EXPECT_GT(moved, 500);  // the batches yielded
   EXPECT_GT(beyond, 50);  // and took the SVD's path
 }
-#endif
 
 // The plastic flow an implicit step solves with (DruckerPrager::freeze_flow, FrozenFlow in
 // model.hpp). At the F it was frozen at, its stress is the stress of the return-mapped F:

@@ -217,12 +217,6 @@ struct DruckerPrager {
     const Vec<dim> eps = s.sigma.array().log();
     return s.U * principal_kirchhoff(eps).asDiagonal() * s.U.transpose();
   }
-#ifdef __AVX512F__
-  // The batches below are compiled only where they were verified against the particle-by-
-  // particle path in the transfers (FastPath.SandMatchesReference3D): in the sanitizer build
-  // without AVX-512 (FIRN_NATIVE=OFF) that test found the plastic state 0.15 % apart while the
-  // unit tests of the batches themselves passed, and the cause is not found yet. Elsewhere sand
-  // takes the per-particle path.
   /// kirchhoff() of kSvdBatch particles at once (3-D: the strains by hencky_batch), the same per
   /// particle to round-off; the fast P2G computes a block's stresses with it before their
   /// stencil loops. (s0: the first state slot, unused: the stress is elastic in F.)
@@ -241,7 +235,6 @@ struct DruckerPrager {
       hencky_batch(F, det, E, ok);
     }
   };
-#endif
 
   /// The cone at friction angle phi in the return mapping's terms: alpha, k = (d lambda + 2 mu) /
   /// (2 mu) alpha (the tr-coefficient of delta_gamma) and kc = k_c / (2 mu). Kept for the last
@@ -321,7 +314,6 @@ struct DruckerPrager {
     return spatial_hencky(F, det, E) && project_on_strain(F, det, E, plastic, gain, dt);
   }
 
-#ifdef __AVX512F__  // (see kirchhoff_batch)
   /// project() of kSvdBatch trial F at once (3-D: the strains by hencky_batch, then the return
   /// mapping particle by particle), the same per particle to round-off; s[l] points to F[l]'s
   /// state (its v_c in s[l][1] when the volume correction is on). The fast G2P defers its sand
@@ -336,7 +328,6 @@ struct DruckerPrager {
         project_principal(F[l], s[l][0], gain, dt);
     }
   }
-#endif
 
   /// project_spatial() once the strain E = spatial_hencky(F) is known (det = det F); false
   /// (nothing changed) where the exponential's series declines: take project_principal().
