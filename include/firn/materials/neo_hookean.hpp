@@ -31,8 +31,13 @@ struct NeoHookean {
   /// block of particles before their stencil loops (transfer_kernels.hpp, p2g_mls), because a
   /// call inside the loop makes GCC spill every live SIMD register around it. The same
   /// arithmetic as one kirchhoff() call.
-  double kirchhoff_scalar(const Mat<dim>& F) const { return std::log(F.determinant()); }
-  Mat<dim> kirchhoff_from(const Mat<dim>& F, double logJ) const {
+  /// (F: any Eigen expression, so that the fast P2G passes the particle's F in place: a copy
+  /// into a temporary went through Eigen's out-of-line assignment loop, and reading it back
+  /// stalled on store forwarding.)
+  template <class MatF>
+  double kirchhoff_scalar(const Eigen::MatrixBase<MatF>& F) const { return std::log(F.determinant()); }
+  template <class MatF>
+  Mat<dim> kirchhoff_from(const Eigen::MatrixBase<MatF>& F, double logJ) const {
     const double diagonal = lambda * logJ - mu;
     Mat<dim> tau = mu * (F * F.transpose());
     tau.diagonal().array() += diagonal;
