@@ -129,6 +129,50 @@ Grid<dim>::Grid(MPI_Comm comm, const DomainSpec& domain, Spline spline, int dof,
           neighbours_.push_back(r);
       }
   std::sort(neighbours_.begin(), neighbours_.end());
+  if (!one_vector_) build_ghost_sf();
+}
+
+/// exchange_sums()'s graph: one leaf per ghost node (a node of ghosted() that another rank owns),
+/// rooted at that node's place in its owner's ghosted local array. Every rank's ghosted box is
+/// its owned slab widened by pad() nodes and clipped to the grid, as the DMDA's (stencil width
+/// pad, no periodic axes), so the place is computed here without asking the owner.
+template <int dim>
+void Grid<dim>::build_ghost_sf() {
+  std::array<std::vector<PetscInt>, 3> first;  // per axis: the first node of each process slab
+  for (int d = 0; d < 3; ++d) {
+    first[d].assign(1, 0);
+    if (d < dim)
+      for (int p = 0; p < procs_[d]; ++p) first[d].push_back(first[d].back() + ranges_[d][p]);
+    else
+      first[d].push_back(1);
+  }
+  auto ghosted_box_of = [&](const std::array<int, 3>& c) {
+    NodeBox b;
+    for (int d = 0; d < dim; ++d) {
+      const PetscInt lo = std::max<PetscInt>(0, first[d][c[d]] - pad_);
+      const PetscInt hi = std::min<PetscInt>(nodes_[d], first[d][c[d] + 1] + pad_);
+      b.start[d] = lo, b.size[d] = hi - lo;
+    }
+    return b;
+  };
+  std::vector<PetscInt> leaves;
+  std::vector<PetscSFNode> roots;
+  const NodeBox& g = ghosted_;
+  for (PetscInt k = g.start[2]; k < g.start[2] + g.size[2]; ++k)
+    for (PetscInt j = g.start[1]; j < g.start[1] + g.size[1]; ++j)
+      for (PetscInt i = g.start[0]; i < g.start[0] + g.size[0]; ++i) {
+        const std::array<PetscInt, 3> n{i, j, k};
+        if (owned_.contains(n)) continue;
+        const std::array<int, 3> c{node_to_proc_[0][i], node_to_proc_[1][j], node_to_proc_[2][k]};
+        leaves.push_back(g.index(i, j, k));
+        roots.push_back({c[0] + procs_[0] * (c[1] + procs_[1] * c[2]), ghosted_box_of(c).index(i, j, k)});
+      }
+  FIRN_MPI(MPI_Type_contiguous(dof_, MPIU_SCALAR, &node_type_));
+  FIRN_MPI(MPI_Type_commit(&node_type_));
+  FIRN_PETSC(PetscSFCreate(comm_, &ghost_sf_));
+  FIRN_PETSC(PetscSFSetGraph(ghost_sf_, ghosted_.count(), PetscInt(leaves.size()), leaves.data(), PETSC_COPY_VALUES,
+                             roots.data(), PETSC_COPY_VALUES));
+  FIRN_PETSC(PetscSFSetUp(ghost_sf_));
 }
 
 template <int dim>
@@ -138,6 +182,8 @@ Grid<dim>::~Grid() {
   if (global_array_) VecRestoreArray(global_, &global_array_);
   VecDestroy(&local_);
   VecDestroy(&global_);
+  PetscSFDestroy(&ghost_sf_);
+  if (node_type_ != MPI_DATATYPE_NULL) MPI_Type_free(&node_type_);
   DMDestroy(&da_);
 }
 
@@ -171,6 +217,20 @@ double* Grid<dim>::begin_p2g() {
   }
   FIRN_PETSC(VecZeroEntries(local_));
   FIRN_PETSC(VecGetArray(local_, &local_array_));
+  local_complete_ = false;
+  return local_array_;
+}
+
+template <int dim>
+double* Grid<dim>::exchange_sums() {
+  local_complete_ = true;
+  if (one_vector_) return local_array_;  // no ghosts: the sums are complete
+  // Leaves and roots are different nodes of the same array (a ghost node is never owned here).
+  FIRN_PETSC(PetscSFReduceBegin(ghost_sf_, node_type_, local_array_, local_array_, MPI_SUM));
+  FIRN_PETSC(PetscSFReduceEnd(ghost_sf_, node_type_, local_array_, local_array_, MPI_SUM));
+  FIRN_PETSC(PetscSFBcastBegin(ghost_sf_, node_type_, local_array_, local_array_, MPI_REPLACE));
+  FIRN_PETSC(PetscSFBcastEnd(ghost_sf_, node_type_, local_array_, local_array_, MPI_REPLACE));
+  if (counters_) counters_->halo_p2g += p2g_traffic_, counters_->halo_g2p += g2p_traffic_;
   return local_array_;
 }
 
@@ -199,6 +259,7 @@ double* Grid<dim>::owned_array() {
 
 template <int dim>
 const double* Grid<dim>::gather() {
+  if (local_complete_) return local_array_;  // exchange_sums() filled every node
   if (one_vector_) {
     if (global_array_) std::swap(global_array_, local_array_);
     if (!local_array_) FIRN_PETSC(VecGetArray(local_, &local_array_));
@@ -211,6 +272,15 @@ const double* Grid<dim>::gather() {
   if (counters_) counters_->halo_g2p += g2p_traffic_;
   FIRN_PETSC(VecGetArray(local_, &local_array_));
   return local_array_;
+}
+
+template <int dim>
+::Vec Grid<dim>::owned_vector() {
+  if (local_complete_ && !one_vector_) {
+    FIRN_PETSC(DMLocalToGlobalBegin(da_, local_, INSERT_VALUES, global_));
+    FIRN_PETSC(DMLocalToGlobalEnd(da_, local_, INSERT_VALUES, global_));
+  }
+  return global_;
 }
 
 template <int dim>

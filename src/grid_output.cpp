@@ -34,7 +34,7 @@ void project_to_grid(const Particles<dim>& particles, const std::vector<Material
 }
 
 template <int dim>
-void write_grid_frame(Output& out, const Grid<dim>& grid, int frame, long step, double time) {
+void write_grid_frame(Output& out, Grid<dim>& grid, int frame, long step, double time) {
   LogScope scope(grid_output_event());
   GridBlock block;
   const NodeBox& own = grid.owned();
@@ -47,22 +47,23 @@ void write_grid_frame(Output& out, const Grid<dim>& grid, int frame, long step, 
   block.spacing = grid.dx();
   block.dof = grid.dof();
   const PetscScalar* values = nullptr;
-  FIRN_PETSC(VecGetArrayRead(grid.global_vector(), &values));
+  ::Vec owned = grid.owned_vector();
+  FIRN_PETSC(VecGetArrayRead(owned, &values));
   block.data = values;
   try {
     out.write_grid(frame, step, time, block);
   } catch (...) {
-    VecRestoreArrayRead(grid.global_vector(), &values);
+    VecRestoreArrayRead(owned, &values);
     throw;
   }
-  FIRN_PETSC(VecRestoreArrayRead(grid.global_vector(), &values));
+  FIRN_PETSC(VecRestoreArrayRead(owned, &values));
 }
 
 template void project_to_grid<2>(const Particles<2>&, const std::vector<Material<2>>&, const TransferSettings&,
                                  Grid<2>&);
 template void project_to_grid<3>(const Particles<3>&, const std::vector<Material<3>>&, const TransferSettings&,
                                  Grid<3>&);
-template void write_grid_frame<2>(Output&, const Grid<2>&, int, long, double);
-template void write_grid_frame<3>(Output&, const Grid<3>&, int, long, double);
+template void write_grid_frame<2>(Output&, Grid<2>&, int, long, double);
+template void write_grid_frame<3>(Output&, Grid<3>&, int, long, double);
 
 }  // namespace firn

@@ -4,10 +4,9 @@ namespace firn {
 
 template <int dim>
 void explicit_grid_update(const Grid<dim>& grid, double dt, const Vec<dim>& gravity, double damping, bool flip,
-                          double* owned) {
+                          double* owned, PetscInt n) {
   const double drag = 1.0 / (1.0 + damping * dt);
   const int dof = grid.dof();
-  const PetscInt n = grid.owned().count();
   for (PetscInt k = 0; k < n; ++k) {
     double* node = owned + std::ptrdiff_t(k) * dof;
     const double m = node[0];
@@ -28,7 +27,7 @@ void explicit_grid_update(const Grid<dim>& grid, double dt, const Vec<dim>& grav
   }
 }
 
-template void explicit_grid_update<2>(const Grid<2>&, double, const Vec<2>&, double, bool, double*);
-template void explicit_grid_update<3>(const Grid<3>&, double, const Vec<3>&, double, bool, double*);
+template void explicit_grid_update<2>(const Grid<2>&, double, const Vec<2>&, double, bool, double*, PetscInt);
+template void explicit_grid_update<3>(const Grid<3>&, double, const Vec<3>&, double, bool, double*, PetscInt);
 
 }  // namespace firn

@@ -158,7 +158,7 @@ void ImplicitProblem<dim>::set_dt(double dt) {
   double* owned = grid_.owned_array();
   for (PetscInt k = 0; k < nodes; ++k) owned[std::ptrdiff_t(k) * grid_.dof()] = mass_[k];
   in.boundaries.for_each_contact(
-      grid_, owned, in.time,
+      grid_, grid_.owned(), owned, in.time,
       [&](PetscInt k, const Vec<dim>& n, WallType type, double friction, const Vec<dim>& v_obstacle) {
         if (slot[k] < 0) {
           slot[k] = int(constraints_.size());

@@ -23,18 +23,23 @@ class ExplicitIntegrator final : public Integrator<dim> {
       double* local = grid.begin_p2g();
       p2g_explicit<dim>(in.particles, in.materials, in.transfer, in.dt, grid, local);
     }
-    double* owned;
+    // Both halo exchanges at once (Grid::exchange_sums): then every node of the ghosted box
+    // holds its whole sums, and the update and the boundaries run on all of them, so G2P reads
+    // the same array with no second exchange.
+    double* nodes;
     {
       LogScope scope(scatter_event);
-      owned = grid.scatter_add();
+      nodes = grid.exchange_sums();
     }
+    const NodeBox& box = grid.ghosted();
     {
       LogScope scope(update_event);
-      explicit_grid_update<dim>(grid, in.dt, in.gravity, in.damping, in.transfer.scheme == Transfer::flip, owned);
+      explicit_grid_update<dim>(grid, in.dt, in.gravity, in.damping, in.transfer.scheme == Transfer::flip, nodes,
+                                box.count());
     }
     {
       LogScope scope(boundary_event);
-      in.boundaries.apply(grid, owned, in.time);  // moving colliders where they are at the step's start
+      in.boundaries.apply(grid, box, nodes, in.time);  // moving colliders where they are at the step's start
     }
     return in.dt;
   }

@@ -131,8 +131,8 @@ void Simulation<dim>::step(double dt) {
     rebalance_if_needed();
   if (sort_every > 0 && steps > 0 && steps % sort_every == 0) sort_particles<dim>(particles_, *grid_, materials_.size());
 
-  // 2. The grid update: the step's grid velocity on the owned nodes (the implicit update may
-  // shorten the step).
+  // 2. The grid update: the step's grid velocity on the owned nodes (the explicit step: on every
+  // node of the ghosted box, see ExplicitIntegrator; the implicit update may shorten the step).
   dt = integrator_->update_grid({particles_, materials_, transfer_, *boundaries_, gravity_, scene_.physics.damping,
                                  state_.time, dt, steps + 1},
                                 *grid_);

@@ -150,6 +150,64 @@ TEST(HaloCounts, EqualTheDmdaSplit3D) {
     expect_halo_counts<3>(test::scene_from(box_3d, {std::string("physics.kernel=\"") + kernel + "\""}), 4, kernel);
 }
 
+// Grid::exchange_sums (the explicit step's in-place exchange over the ghost nodes) leaves every
+// node of the ghosted array with what DMLocalToGlobal (ADD) then DMGlobalToLocal give it, and
+// sends what those two send. The local values differ by node and rank (and are not integers), so
+// a ghost rooted at the wrong node or rank, or summed twice, shows.
+template <int dim>
+void expect_exchange_sums_as_scatter_and_gather(const Scene& scene, int dof, const std::string& what) {
+  Grid<dim> grid(PETSC_COMM_WORLD, scene.domain, scene.physics.kernel, dof);
+  CommCounters counters;
+  grid.count_into(&counters);
+  const NodeBox& g = grid.ghosted();
+  const std::size_t n = std::size_t(g.count()) * dof;
+  auto fill = [&](double* local) {
+    for (PetscInt k = g.start[2]; k < g.start[2] + g.size[2]; ++k)
+      for (PetscInt j = g.start[1]; j < g.start[1] + g.size[1]; ++j)
+        for (PetscInt i = g.start[0]; i < g.start[0] + g.size[0]; ++i)
+          for (int c = 0; c < dof; ++c)
+            local[std::size_t(g.index(i, j, k)) * dof + c] =
+                std::sin(1.0 + i + 7.0 * j + 31.0 * k + 0.1 * c) * (1.0 + 0.37 * grid.rank());
+  };
+  std::vector<double> reference(n), exchanged(n);
+  fill(grid.begin_p2g());
+  grid.scatter_add();
+  const double* r = grid.gather();
+  reference.assign(r, r + n);
+  grid.end_g2p();
+  const auto [p2g, g2p] = expected_halo(grid);
+  fill(grid.begin_p2g());
+  const Traffic before = petsc_sent();
+  const double* e = grid.exchange_sums();
+  const Traffic sent = minus(petsc_sent(), before);
+  exchanged.assign(e, e + n);
+  EXPECT_EQ(grid.gather(), e) << what << ": gather() after exchange_sums() exchanges nothing";
+  grid.end_g2p();
+  double worst = 0, scale = 0;
+  for (std::size_t q = 0; q < n; ++q)
+    worst = std::max(worst, std::abs(exchanged[q] - reference[q])), scale = std::max(scale, std::abs(reference[q]));
+  EXPECT_LE(worst, 1e-14 * scale) << what;
+  EXPECT_GT(scale, 0.0) << what;
+  EXPECT_EQ(sent.bytes, p2g.bytes + g2p.bytes) << what << ": PETSc's log";
+  EXPECT_EQ(sent.messages, p2g.messages + g2p.messages) << what << ": PETSc's log";
+  EXPECT_EQ(counters.halo_p2g.bytes, 2 * p2g.bytes) << what;  // scatter_add() and exchange_sums()
+  EXPECT_EQ(counters.halo_g2p.bytes, 2 * g2p.bytes) << what;
+  EXPECT_EQ(counters.halo_p2g.messages, 2 * p2g.messages) << what;
+  EXPECT_EQ(counters.halo_g2p.messages, 2 * g2p.messages) << what;
+}
+
+TEST(ExchangeSums, AsScatterAddThenGather2D) {
+  for (const char* kernel : {"quadratic", "cubic"})
+    expect_exchange_sums_as_scatter_and_gather<2>(
+        test::scene_from(test::thrown_block, {std::string("physics.kernel=\"") + kernel + "\""}), 5, kernel);
+}
+
+TEST(ExchangeSums, AsScatterAddThenGather3D) {
+  for (const char* kernel : {"quadratic", "cubic"})
+    expect_exchange_sums_as_scatter_and_gather<3>(
+        test::scene_from(box_3d, {std::string("physics.kernel=\"") + kernel + "\""}), 4, kernel);
+}
+
 /// Every particle's rank, by id, on every rank (small scenes only: all ids everywhere).
 template <int dim>
 std::map<std::uint64_t, int> ranks_by_id(const Particles<dim>& P) {

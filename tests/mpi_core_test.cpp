@@ -541,7 +541,7 @@ TEST(OpenFaces, NoContactOnAnOpenFace) {
     Boundaries<2> boundaries(scene.domain, grid, scene.colliders);
     std::vector<double> owned(std::size_t(grid.owned().count()) * grid.dof(), 1.0);
     double floor = 0, ceiling = 0;
-    boundaries.for_each_contact(grid, owned.data(), 0.0,
+    boundaries.for_each_contact(grid, grid.owned(), owned.data(), 0.0,
                                 [&](PetscInt, const firn::Vec<2>& n, WallType type, double, const firn::Vec<2>&) {
                                   EXPECT_NE(type, WallType::open);
                                   if (n[1] > 0.5) floor += 1;

@@ -164,14 +164,17 @@ class Boundaries {
   /// Apply every wall, then every collider (at time `time`), to the owned nodes with mass
   /// (`owned` as after the grid update): a node with phi <= 0 gets
   /// v = collide(v, n, type, friction, obstacle velocity).
-  void apply(const Grid<dim>& grid, double* owned, double time = 0.0) const;
+  void apply(const Grid<dim>& grid, double* owned, double time = 0.0) const { apply(grid, grid.owned(), owned, time); }
+  /// The same on the nodes of `box` (the array's layout): the explicit step passes the ghosted
+  /// box after Grid::exchange_sums(), every copy of a node treated alike.
+  void apply(const Grid<dim>& grid, const NodeBox& box, double* nodes, double time) const;
 
   /// What apply() does, as a visit: f(k, normal, type, friction, obstacle velocity) for every
-  /// contact of an owned node k (index into grid.owned()) with mass (slot 0 of `owned` > 0),
-  /// walls first, then colliders, in the order apply() applies them. The implicit update
-  /// builds its velocity constraints from the same contacts.
+  /// contact of a node k of `box` (index into it: grid.owned() for the owned array) with mass
+  /// (slot 0 of `nodes` > 0), walls first, then colliders, in the order apply() applies them.
+  /// The implicit update builds its velocity constraints from the same contacts.
   template <class F>
-  void for_each_contact(const Grid<dim>& grid, const double* owned, double time, F&& f) const;
+  void for_each_contact(const Grid<dim>& grid, const NodeBox& box, const double* nodes, double time, F&& f) const;
 
  private:
   struct Wall {
@@ -186,12 +189,12 @@ class Boundaries {
 
 template <int dim>
 template <class F>
-void Boundaries<dim>::for_each_contact(const Grid<dim>& grid, const double* owned, double time, F&& f) const {
-  const NodeBox& box = grid.owned();
+void Boundaries<dim>::for_each_contact(const Grid<dim>& grid, const NodeBox& box, const double* owned, double time,
+                                       F&& f) const {
   const int dof = grid.dof();
   const Vec<dim> still = Vec<dim>::Zero();
   for (const Wall& w : walls_) {
-    // The part of the wall's slab this rank owns.
+    // The part of the wall's slab in the box.
     std::array<PetscInt, 3> lo = box.start, hi;
     for (int d = 0; d < 3; ++d) hi[d] = box.start[d] + box.size[d];
     lo[w.axis] = std::max(lo[w.axis], w.first);

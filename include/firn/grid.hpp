@@ -88,8 +88,16 @@ class Grid {
   /// The owned array (dof per owned node) without a halo exchange, to set the node values a
   /// gather() then spreads (the implicit update's trial velocities). Valid until gather().
   double* owned_array();
+  /// The explicit step's exchange, both directions at once, in place on the ghosted local array:
+  /// every ghost node's P2G sums are added into its owner, and the owner's full sums copied back
+  /// (a PetscSF over the ghost nodes only, so no owned node is copied: DMLocalToGlobal and
+  /// DMGlobalToLocal copy every one of them, 1.2 ms a step on the 64^3 bench cube). Returns the
+  /// array: every node of ghosted() then holds its whole sums. The grid update and boundary
+  /// conditions run on all of them (the same arithmetic on every copy of a node), and gather()
+  /// returns the array as it is.
+  double* exchange_sums();
   /// Fill ghosts from owners (DMGlobalToLocal, INSERT_VALUES); returns the ghosted local array
-  /// for G2P (read only).
+  /// for G2P (read only). After exchange_sums(): the ghosted array, no exchange.
   const double* gather();
   /// Release the local array after G2P.
   void end_g2p();
@@ -130,11 +138,17 @@ class Grid {
   std::uint64_t serial() const { return serial_; }
 
   DM dm() const { return da_; }
-  ::Vec global_vector() const { return global_; }
+  /// The global vector with the last step's owned node values, for the grid frames: after an
+  /// explicit step they are in the ghosted local vector only (exchange_sums()), and are copied
+  /// into the global one here (DMLocalToGlobal with INSERT_VALUES: the owned nodes only).
+  /// Collective; no array may be checked out.
+  ::Vec owned_vector();
   MPI_Comm comm() const { return comm_; }
   int rank() const { return rank_; }
 
  private:
+  void build_ghost_sf();
+
   MPI_Comm comm_;
   int rank_ = 0;
   DM da_ = nullptr;
@@ -142,6 +156,9 @@ class Grid {
   bool one_vector_ = false;  // one rank: local_ is global_ (no ghosts), the exchanges copy nothing
   double* local_array_ = nullptr;
   double* global_array_ = nullptr;
+  bool local_complete_ = false;  // exchange_sums() ran since begin_p2g(): no gather() exchange
+  PetscSF ghost_sf_ = nullptr;   // leaves: this rank's ghost nodes; roots: their owners' local nodes
+  MPI_Datatype node_type_ = MPI_DATATYPE_NULL;  // one node: dof doubles
   double dx_, inv_dx_;
   Vec<dim> origin_;
   Spline spline_;

@@ -26,6 +26,6 @@ void project_to_grid(const Particles<dim>& particles, const std::vector<Material
 /// conditions, and the mass of that step's P2G. Logged as the PetscLogEvent FirnGridOutput
 /// (firn/timing.hpp).
 template <int dim>
-void write_grid_frame(Output& out, const Grid<dim>& grid, int frame, long step, double time);
+void write_grid_frame(Output& out, Grid<dim>& grid, int frame, long step, double time);
 
 }  // namespace firn
