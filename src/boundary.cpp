@@ -34,11 +34,11 @@ Boundaries<dim>::Boundaries(const DomainSpec& domain, const Grid<dim>& grid,
 }
 
 template <int dim>
-void Boundaries<dim>::apply(const Grid<dim>& grid, const NodeBox& box, double* owned, double time) const {
+void Boundaries<dim>::apply(const Grid<dim>& grid, const NodeBox& box, double* nodes, double time) const {
   const int dof = grid.dof();
-  for_each_contact(grid, box, owned, time,
+  for_each_contact(grid, box, nodes, time,
                    [&](PetscInt k, const Vec<dim>& normal, WallType type, double friction, const Vec<dim>& v_obstacle) {
-                     Eigen::Map<Vec<dim>> v(owned + std::ptrdiff_t(k) * dof + 1);
+                     Eigen::Map<Vec<dim>> v(nodes + std::ptrdiff_t(k) * dof + 1);
                      v = collide<dim>(v, normal, type, friction, v_obstacle);
                    });
 }

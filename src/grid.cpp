@@ -17,6 +17,8 @@ namespace {
 /// them. PetscSFGetRootRanks lists the ranks this rank's leaves reference (the reduction's
 /// destinations), PetscSFGetLeafRanks the ranks whose leaves reference this rank's roots (the
 /// broadcast's); this rank itself may be in either list (a local copy, not counted).
+/// exchange_sums() runs on its own graph (the ghost leaves only), which sends exactly these
+/// messages (comm_test's ExchangeSums checks PETSc's log), so it adds both figures.
 void halo_traffic(DM da, ::Vec local, int rank, Traffic& p2g, Traffic& g2p) {
   VecScatter gtol = nullptr;
   FIRN_PETSC(DMDAGetScatter(da, &gtol, nullptr));

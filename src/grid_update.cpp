@@ -4,11 +4,11 @@ namespace firn {
 
 template <int dim>
 void explicit_grid_update(const Grid<dim>& grid, double dt, const Vec<dim>& gravity, double damping, bool flip,
-                          double* owned, PetscInt n) {
+                          double* nodes, PetscInt count) {
   const double drag = 1.0 / (1.0 + damping * dt);
   const int dof = grid.dof();
-  for (PetscInt k = 0; k < n; ++k) {
-    double* node = owned + std::ptrdiff_t(k) * dof;
+  for (PetscInt k = 0; k < count; ++k) {
+    double* node = nodes + std::ptrdiff_t(k) * dof;
     const double m = node[0];
     Eigen::Map<Vec<dim>> v(node + 1);
     if (m <= 0) {

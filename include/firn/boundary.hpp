@@ -189,7 +189,7 @@ class Boundaries {
 
 template <int dim>
 template <class F>
-void Boundaries<dim>::for_each_contact(const Grid<dim>& grid, const NodeBox& box, const double* owned, double time,
+void Boundaries<dim>::for_each_contact(const Grid<dim>& grid, const NodeBox& box, const double* nodes, double time,
                                        F&& f) const {
   const int dof = grid.dof();
   const Vec<dim> still = Vec<dim>::Zero();
@@ -203,12 +203,12 @@ void Boundaries<dim>::for_each_contact(const Grid<dim>& grid, const NodeBox& box
       for (PetscInt j = lo[1]; j < hi[1]; ++j)
         for (PetscInt i = lo[0]; i < hi[0]; ++i) {
           const PetscInt node = box.index(i, j, k);
-          if (owned[std::ptrdiff_t(node) * dof] <= 0) continue;
+          if (nodes[std::ptrdiff_t(node) * dof] <= 0) continue;
           f(node, w.normal, w.obstacle.type, w.obstacle.friction, still);
         }
   }
 
-  // Colliders: every owned node with mass (for a bounded collider, only those in its bounding
+  // Colliders: every node of the box with mass (for a bounded collider, only those in its bounding
   // box, one node of margin) whose signed distance is <= 0.
   const double dx = grid.dx();
   const Vec<dim>& origin = grid.origin();
@@ -235,7 +235,7 @@ void Boundaries<dim>::for_each_contact(const Grid<dim>& grid, const NodeBox& box
       for (PetscInt j = lo[1]; j < hi[1]; ++j)
         for (PetscInt i = lo[0]; i < hi[0]; ++i) {
           const PetscInt node = box.index(i, j, k);
-          if (owned[std::ptrdiff_t(node) * dof] <= 0) continue;
+          if (nodes[std::ptrdiff_t(node) * dof] <= 0) continue;
           const PetscInt n[3] = {i, j, k};
           Vec<dim> x;
           for (int d = 0; d < dim; ++d) x[d] = origin[d] + double(n[d]) * dx;

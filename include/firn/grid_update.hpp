@@ -6,14 +6,14 @@
 
 namespace firn {
 
-/// `owned` holds grid.dof() doubles per owned node. On entry: mass, momentum (+ for FLIP the
+/// `nodes` holds grid.dof() doubles per node, `count` nodes: the owned array
+/// (grid.owned().count()), or the ghosted one after Grid::exchange_sums(), whose every node
+/// holds its whole sums. On entry: mass, momentum (+ for FLIP the
 /// force impulse); on exit: mass, new velocity (+ for FLIP the old velocity). Empty nodes get
 /// zero velocity. `damping` (1/s) divides the new velocity by 1 + damping dt: a linear drag,
 /// unconditionally stable, that lets a scene settle into equilibrium (it does not change it).
-/// `count`: the number of nodes in `owned` (grid.owned().count(), or the ghosted box's after
-/// Grid::exchange_sums(), whose every node holds its whole sums).
 template <int dim>
 void explicit_grid_update(const Grid<dim>& grid, double dt, const Vec<dim>& gravity, double damping, bool flip,
-                          double* owned, PetscInt count);
+                          double* nodes, PetscInt count);
 
 }  // namespace firn
