@@ -129,7 +129,7 @@ double strain_energy(const ParticleLoop<dim>& loop, const double* local, double*
     }
     as_solved(loop, model, p, [&](const auto& m, StateIn s) {
       sum += P.volume0[p] * m.energy(F, s);
-      if (stress) Eigen::Map<Mat<dim>>(stress + dim * dim * p) = principal_tangent(m, F, s).piola() * Fn.transpose();
+      if (stress) Eigen::Map<Mat<dim>>(stress + dim * dim * p) = principal_first_piola(m, F, s) * Fn.transpose();
     });
   });
   return inverted ? std::numeric_limits<double>::infinity() : sum;
