@@ -364,7 +364,7 @@ void ImplicitProblem<dim>::linearize(::Vec v, bool project_psd) {
   const implicit::ParticleLoop<dim> loop = particle_loop();
   // The tangents, and the preconditioner's blocks: m (1 + c dt) I (+ the stiffness's diagonal
   // blocks, summed over ranks).
-  const bool with_blocks = spec_.preconditioner == ImplicitPreconditioner::block_jacobi;
+  const bool with_blocks = spec_.preconditioner == ImplicitPreconditioner::block_jacobi || diagonal_wanted_;
   FIRN_PETSC(VecZeroEntries(block_local_));
   {
     WriteArray local(block_local_);
@@ -640,7 +640,11 @@ class ImplicitIntegrator final : public Integrator<dim> {
     if (shell) {
       FIRN_PETSC(PCShellSetContext(pc, this));
       FIRN_PETSC(PCShellSetApply(pc, apply_pc));
-      FIRN_PETSC(PCShellSetName(pc, "firn block Jacobi (mass + stiffness per node)"));
+      FIRN_PETSC(PCShellSetName(pc, spec_.preconditioner == ImplicitPreconditioner::mass
+                                        ? "firn Jacobi on the mass (implicit.preconditioner = mass)"
+                                        : "firn block Jacobi (mass + stiffness per node)"));
+    } else {
+      problem_->want_diagonal();  // PETSc's preconditioner may read MATOP_GET_DIAGONAL
     }
   }
 

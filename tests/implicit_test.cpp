@@ -144,18 +144,24 @@ struct Setup {
   ImplicitProblem<dim> problem;
   std::vector<double> mass;
 
-  Setup(const std::vector<std::string>& overrides, double dt, double damping = 0.0)
+  /// `preconditioner`: instead of the scene's (the default, "mass").
+  Setup(const std::vector<std::string>& overrides, double dt, double damping = 0.0,
+        std::optional<ImplicitPreconditioner> preconditioner = std::nullopt)
       : scene(test::scene_from(dim == 2 ? thrown_2d : pressed_3d, with_explicit_start(overrides, dim))),
         sim(PETSC_COMM_WORLD, scene),
         boundaries(scene.domain, sim.grid(), scene.colliders),
         transfer{scene.physics.transfer, scene.physics.flip_blend},
         in{sim.particles(), sim.materials(), transfer, boundaries, gravity(), damping, 0.0, dt, 1},
-        problem((advance(), sim.grid()), scene.implicit) {
+        problem((advance(), sim.grid()), with(scene.implicit, preconditioner)) {
     problem.begin_step(in);
     problem.set_dt(dt);
     // The nodes with mass, from the P2G the problem made (slot 0 of the owned array).
     const double* owned = sim.grid().owned_array();
     for (PetscInt k = 0; k < sim.grid().owned().count(); ++k) mass.push_back(owned[k * sim.grid().dof()]);
+  }
+  static ImplicitSpec with(ImplicitSpec spec, std::optional<ImplicitPreconditioner> preconditioner) {
+    if (preconditioner) spec.preconditioner = *preconditioner;
+    return spec;
   }
   firn::Vec<dim> gravity() const {
     firn::Vec<dim> g = firn::Vec<dim>::Zero();
@@ -287,7 +293,7 @@ namespace {
 // whose condition number is below 1e3 here); a block off by a factor or a missing term fails.
 TEST(ImplicitPreconditioner, BlocksAreTheHessiansDiagonalBlocks) {
   for (const char* model : {"neo_hookean", "snow", "drucker_prager"}) {
-    ::Setup<2> s({std::string("materials.m.model=\"") + model + "\""}, 2e-3);
+    ::Setup<2> s({std::string("materials.m.model=\"") + model + "\""}, 2e-3, 0.0, ImplicitPreconditioner::block_jacobi);
     ImplicitProblem<2>& P = s.problem;
     ::Vec v = P.create_vector(), e, He, z, d;
     FIRN_PETSC(VecDuplicate(v, &e));
@@ -333,6 +339,55 @@ TEST(ImplicitPreconditioner, BlocksAreTheHessiansDiagonalBlocks) {
     }
     EXPECT_GE(checked, 8) << model;
     for (::Vec* x : {&v, &e, &He, &z, &d}) VecDestroy(x);
+  }
+}
+
+// With implicit.preconditioner = "mass" the operator's diagonal (MATOP_GET_DIAGONAL, which
+// -implicit_pc_type jacobi reads) is still the Hessian's once want_diagonal() was called (the
+// integrator calls it when the PC is not its shell): (H e)_k,i on sample nodes, 1e-10. Without
+// the call the blocks hold the mass alone, and the check shows the stiffness is then missing.
+TEST(ImplicitPreconditioner, DiagonalWithTheMassPreconditioner) {
+  for (bool wanted : {true, false}) {
+    ::Setup<2> s({}, 2e-3, 0.0, ImplicitPreconditioner::mass);
+    ImplicitProblem<2>& P = s.problem;
+    if (wanted) P.want_diagonal();
+    ::Vec v = P.create_vector(), e, He, d;
+    FIRN_PETSC(VecDuplicate(v, &e));
+    FIRN_PETSC(VecDuplicate(v, &He));
+    FIRN_PETSC(VecDuplicate(v, &d));
+    P.initial_guess(v);
+    P.linearize(v, true);
+    P.diagonal(d);
+    int matched = 0, probed = 0;
+    const int size = test::world_size(), rank = test::world_rank();
+    for (int probe = 0; probe < 8 * size; ++probe) {
+      std::vector<PetscInt> massive;
+      for (PetscInt n = 0; n < PetscInt(s.mass.size()); ++n)
+        if (s.mass[n] > 0) massive.push_back(n);
+      const PetscInt k = probe % size == rank && !massive.empty() ? massive[(probe / size * 7919) % massive.size()] : -1;
+      FIRN_PETSC(VecZeroEntries(e));
+      if (k >= 0) {
+        double* a = nullptr;
+        FIRN_PETSC(VecGetArray(e, &a));
+        a[2 * k] = 1;
+        FIRN_PETSC(VecRestoreArray(e, &a));
+      }
+      P.hessian(e, He);
+      if (k < 0) continue;
+      const double *hz = nullptr, *dd = nullptr;
+      FIRN_PETSC(VecGetArrayRead(He, &hz));
+      FIRN_PETSC(VecGetArrayRead(d, &dd));
+      ++probed;
+      if (std::abs(dd[2 * k] - hz[2 * k]) <= 1e-10 * std::abs(hz[2 * k])) ++matched;
+      FIRN_PETSC(VecRestoreArrayRead(He, &hz));
+      FIRN_PETSC(VecRestoreArrayRead(d, &dd));
+    }
+    if (probed == 0) continue;  // (a rank without nodes with mass)
+    if (wanted)
+      EXPECT_EQ(matched, probed) << "the diagonal is not the Hessian's";
+    else
+      EXPECT_LT(matched, probed) << "the mass alone matched the Hessian's diagonal: the check cannot tell";
+    for (::Vec* x : {&v, &e, &He, &d}) VecDestroy(x);
   }
 }
 

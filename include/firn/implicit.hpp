@@ -89,8 +89,12 @@ class ImplicitProblem {
   void precondition(::Vec r, ::Vec z) const;
   /// u with its constrained components zeroed: a feasible direction.
   void project(::Vec u) const;
-  /// The diagonal of the blocks (for -implicit_pc_type jacobi).
+  /// The diagonal of the blocks (for -implicit_pc_type jacobi). Holds the stiffness only if
+  /// the preconditioner is block_jacobi or want_diagonal() was called before linearize().
   void diagonal(::Vec d) const;
+  /// Compute the stiffness blocks at every linearize() whatever the preconditioner: PETSc's
+  /// own preconditioner (-implicit_pc_type other than shell) reads the operator's diagonal.
+  void want_diagonal() { diagonal_wanted_ = true; }
   /// The stopping test's scale: sum_i m_i (|v*_i| + dt |g| + 1e-3 dx / dt), kg m/s.
   double momentum_scale() const { return momentum_scale_; }
 
@@ -129,6 +133,7 @@ class ImplicitProblem {
   std::vector<double> stress_, tangents_;        // per particle
   std::vector<double> frozen_;                   // per particle: the frozen plastic flow
   bool flow_frozen_ = false;
+  bool diagonal_wanted_ = false;  // want_diagonal()
   std::vector<double> block_inverse_, block_diagonal_;  // per owned node
   std::vector<double> raw_gradient_;             // the last gradient before projection
   std::vector<Constraint> constraints_;
