@@ -144,7 +144,7 @@ struct Setup {
   ImplicitProblem<dim> problem;
   std::vector<double> mass;
 
-  /// `preconditioner`: instead of the scene's (the default, "mass").
+  /// `preconditioner`: instead of the scene's (its default, block_jacobi).
   Setup(const std::vector<std::string>& overrides, double dt, double damping = 0.0,
         std::optional<ImplicitPreconditioner> preconditioner = std::nullopt)
       : scene(test::scene_from(dim == 2 ? thrown_2d : pressed_3d, with_explicit_start(overrides, dim))),
@@ -291,6 +291,14 @@ namespace {
 // (-implicit_pc_type jacobi) is (H e)_k,i. With and without the PSD projection, for the elastic,
 // snow and sand models, constrained nodes included. Tolerance 1e-10 (one 2x2 inverse of a block
 // whose condition number is below 1e3 here); a block off by a factor or a missing term fails.
+/// The owned nodes with mass (indices into the owned array), the nodes both tests probe.
+std::vector<PetscInt> nodes_with_mass(const std::vector<double>& mass) {
+  std::vector<PetscInt> massive;
+  for (PetscInt k = 0; k < PetscInt(mass.size()); ++k)
+    if (mass[k] > 0) massive.push_back(k);
+  return massive;
+}
+
 TEST(ImplicitPreconditioner, BlocksAreTheHessiansDiagonalBlocks) {
   for (const char* model : {"neo_hookean", "snow", "drucker_prager"}) {
     ::Setup<2> s({std::string("materials.m.model=\"") + model + "\""}, 2e-3, 0.0, ImplicitPreconditioner::block_jacobi);
@@ -301,9 +309,7 @@ TEST(ImplicitPreconditioner, BlocksAreTheHessiansDiagonalBlocks) {
     FIRN_PETSC(VecDuplicate(v, &z));
     FIRN_PETSC(VecDuplicate(v, &d));
     P.initial_guess(v);
-    std::vector<PetscInt> massive;
-    for (PetscInt k = 0; k < PetscInt(s.mass.size()); ++k)
-      if (s.mass[k] > 0) massive.push_back(k);
+    const std::vector<PetscInt> massive = nodes_with_mass(s.mass);
     const int size = test::world_size(), rank = test::world_rank();
     int checked = 0;
     for (bool psd : {false, true}) {
@@ -360,10 +366,8 @@ TEST(ImplicitPreconditioner, DiagonalWithTheMassPreconditioner) {
     P.diagonal(d);
     int matched = 0, probed = 0;
     const int size = test::world_size(), rank = test::world_rank();
+    const std::vector<PetscInt> massive = nodes_with_mass(s.mass);
     for (int probe = 0; probe < 8 * size; ++probe) {
-      std::vector<PetscInt> massive;
-      for (PetscInt n = 0; n < PetscInt(s.mass.size()); ++n)
-        if (s.mass[n] > 0) massive.push_back(n);
       const PetscInt k = probe % size == rank && !massive.empty() ? massive[(probe / size * 7919) % massive.size()] : -1;
       FIRN_PETSC(VecZeroEntries(e));
       if (k >= 0) {
@@ -382,12 +386,12 @@ TEST(ImplicitPreconditioner, DiagonalWithTheMassPreconditioner) {
       FIRN_PETSC(VecRestoreArrayRead(He, &hz));
       FIRN_PETSC(VecRestoreArrayRead(d, &dd));
     }
+    for (::Vec* x : {&v, &e, &He, &d}) VecDestroy(x);
     if (probed == 0) continue;  // (a rank without nodes with mass)
     if (wanted)
       EXPECT_EQ(matched, probed) << "the diagonal is not the Hessian's";
     else
       EXPECT_LT(matched, probed) << "the mass alone matched the Hessian's diagonal: the check cannot tell";
-    for (::Vec* x : {&v, &e, &He, &d}) VecDestroy(x);
   }
 }
 
