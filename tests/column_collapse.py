@@ -30,9 +30,9 @@ k = sqrt(particles per cell):
     particle x before it + dx/(2k) (the half particle spacing that makes the initial column
     measure exactly L0). A thin scatter of particles beyond a gap is not deposit. The
     threshold is a thickness in metres, not in cells, because the deposit ends in a tail
-    thinner than a cell that lengthens with every refinement: at a = 0.5 a half-cell
-    threshold gives 0.708, 0.827, 0.935 at 5, 2.5 and 1.67 mm cells, 2.5 mm gives 0.708,
-    0.798, 0.793 (5 mm: 0.63, 0.70, 0.71);
+    thinner than a cell that lengthens with every refinement: at a = 0.5 (4 particles per
+    cell) a half-cell threshold gives 0.708, 0.827, 0.935 at 5, 2.5 and 1.67 mm cells, 2.5 mm
+    gives 0.708, 0.798, 0.793 (5 mm: 0.63, 0.70, 0.71);
   * the final height H_inf = the largest particle y of the continuous deposit + dx/(2k) (the
     summit: for a < 1.15 the untouched plateau, for tall columns the top near the wall);
   * that the pile has stopped: kinetic energy at the end < 1e-3 of the potential energy
@@ -47,25 +47,32 @@ experiments' sand and glass beads. (Before the `cone` key, Firn's 2-D cone was t
 phi_MC = asin(sqrt(2) alpha(phi)), and this scene set friction_angle 32.3 to get phi_MC = 30.0.)
 Rough floor: Coulomb friction tan(30 deg); smooth end wall (slip).
 
+Particles per cell: 16 (4 x 4; `--ppc`). With 2 x 2 the tall column's deposit creeps down
+after the front stops, as the sand heap does with 4 per cell (bench/README.md): at a = 6 (CI
+size) the final height is 1.370, 1.568, 1.740, 1.779, 1.782 L0 with 4, 9, 16, 25, 36 per
+cell, so 16 is converged to 2 % and 4 was 23 % low; the low column's height does not change.
+
 Tolerances (relative to Lube's law; --runout-tol / --height-tol T replace them by +-T):
-  * runout, both regimes: -15 % / +40 %. Below: the experiments' scatter (the two groups'
-    regime boundaries differ, 1.8 and 2.3, and their height laws by 12 % at a = 6). Above:
-    plane strain has no side walls, whose friction shortens the channel flows (Balmforth &
-    Kerswell 2005, J. Fluid Mech. 538, 399: the exponent grows from 0.65 in a narrow channel
-    to 0.9 in a wide one), and plane-strain DEM of glass beads (K. Kumar, PhD thesis,
-    Cambridge 2015, ch. 4) gives 1.67 a and 2.5 a^(2/3), i.e. +39 % and +32 % on Lube.
+  * runout, a < 1.8: -15 % / +40 %; a > 2.8: -15 % / +45 %. Below: the experiments' scatter
+    (the two groups' regime boundaries differ, 1.8 and 2.3, and their height laws by 12 % at
+    a = 6). Above: plane strain has no side walls, whose friction shortens the channel flows
+    (Balmforth & Kerswell 2005, J. Fluid Mech. 538, 399: the exponent grows from 0.65 in a
+    narrow channel to 0.9 in a wide one; Firn with the friction of two walls 0.1 m apart put
+    in by hand, 4 particles per cell: a = 6 runout +26 % -> -1 %, bench/README.md), and
+    plane-strain DEM of glass beads (K. Kumar, PhD thesis, Cambridge 2015, ch. 4) gives 1.67 a
+    and 2.5 a^(2/3), i.e. +39 % and +32 % on Lube. Firn at a = 6 with 16, 25, 36 particles per cell: +37 %, +32 %, +36 % (the
+    chaotic flow's scatter between set-ups is a few per cent, hence +45 % for the tall column).
   * height, a < 1.8: +-5 %. The top of a low column does not move, so H_inf = H0 is sharp.
-  * height, a > 2.8: -40 % / +15 %. The lower side is a recorded gap, not a resolution error:
-    a continuum with a constant friction angle spreads tall columns too far and too low;
-    Kumar 2015 finds the same with plane-strain MPM (Mohr-Coulomb): it matches the experiments
-    for a < 1.7 and runs longer beyond. Firn at the CI size: runout +28 %, height -33 % at
-    a = 6, and the same with cells half as big (bench/column_collapse.py: +27 %, -33 %).
+  * height, a > 2.8: -25 % / +15 %. Firn at the CI size: -15 %; with cells half as big
+    (bench/column_collapse.py) -21 % (constant friction) and -18 % with mu(I) (the issue's
+    target: within -20 %; `validation_column_collapse_a6_mu_i_np2` checks it at +-20 %).
 The runout depends on the threshold, most at large a, where the tail is long and thin: at
-the CI size a 5 mm threshold gives +4 % instead of +28 % at a = 6, +5 % instead of +18 % at
+the CI size a 5 mm threshold gives +15 % instead of +37 % at a = 6, +9 % instead of +13 % at
 a = 0.5. 2.5 mm is the CI's half cell layer, the threshold chosen before the runs.
 Both bands fail for a wrong material: with friction_angle 10 the sand runs into the far wall
-(runout beyond +118 % at a = 0.5, +107 % at a = 6, heights -34 % and -74 %), and so it does on a
-frictionless floor; friction_angle 20 gives runouts +97 % and +88 %.
+(runout beyond +117 % at a = 0.5, +107 % at a = 6, heights -26 % and -65 %), and so it does on a
+frictionless floor; friction_angle 20 gives runouts +66 % and beyond +107 % (16 per cell; with
+4 per cell these were +118 %, +107 %, -34 %, -74 % and +97 %, +88 %).
 
 Exit status 0 when every case is within the tolerances, 1 otherwise (or when a run fails).
 It prints one line per case starting with "column_collapse:", machine-readable.
@@ -112,7 +119,7 @@ def lajeunesse_height(a):
 
 def default_tolerances(a):
     """((low, high) runout, (low, high) height) relative bands of the CI check; see above."""
-    return ((-0.15, 0.40), (-0.05, 0.05)) if a < 1.8 else ((-0.15, 0.40), (-0.40, 0.15))
+    return ((-0.15, 0.40), (-0.05, 0.05)) if a < 1.8 else ((-0.15, 0.45), (-0.25, 0.15))
 
 
 def regime(a):
@@ -123,7 +130,7 @@ def regime(a):
 class Case:
     """Aspect ratio a, cell size dx, L0 = cells_l0 * dx, H0 = a L0 (a whole number of cells)."""
 
-    def __init__(self, a, cells_l0, dx, ppc=4):
+    def __init__(self, a, cells_l0, dx, ppc=16):
         self.a = a
         self.dx = dx
         self.ppc = ppc
@@ -254,16 +261,16 @@ def evaluate(args, case, out):
                 law_h=law_h, err_h=err_h, ke=ke_ratio, far=far, problems=problems)
 
 
-def parse_case(text, default_cells, default_dx):
+def parse_case(text, default_cells, default_dx, ppc=16):
     parts = text.split(":")
     a = float(parts[0])
     cells = int(parts[1]) if len(parts) > 1 and parts[1] else default_cells(a)
     dx = float(parts[2]) if len(parts) > 2 else default_dx
-    return Case(a, cells, dx)
+    return Case(a, cells, dx, ppc)
 
 
 # CI sizes: both columns 5 mm cells; the low column 40 cells wide (20 high), the tall one
-# 10 wide (60 high). About 3200 and 2400 particles.
+# 10 wide (60 high). 12 800 and 9 600 particles at 16 per cell.
 def ci_cells(a):
     return 40 if a < 1 else 10
 
@@ -276,6 +283,8 @@ def main(argv=None):
     ap.add_argument("--case", action="append", default=[],
                     help="A[:CELLS_ACROSS_L0[:DX]]; default: 0.5 and 6 at the CI size")
     ap.add_argument("--dx", type=float, default=0.005)
+    ap.add_argument("--ppc", type=int, default=16,
+                    help="particles per cell, a square number (16: the deposit no longer changes with it)")
     ap.add_argument("--set", action="append", default=[], help="extra firn --set for every case")
     ap.add_argument("--min-thickness", type=float, default=0.0025, help="deposit threshold [m]")
     ap.add_argument("--runout-tol", type=float, default=None, help="default: by regime")
@@ -283,7 +292,7 @@ def main(argv=None):
     ap.add_argument("--timeout", type=float, default=1800)
     args = ap.parse_args(argv)
 
-    cases = [parse_case(c, ci_cells, args.dx) for c in (args.case or ["0.5", "6"])]
+    cases = [parse_case(c, ci_cells, args.dx, args.ppc) for c in (args.case or ["0.5", "6"])]
     os.makedirs(args.workdir, exist_ok=True)
     results = []
     for case in cases:

@@ -315,10 +315,11 @@ def check_snowball(args, work, failures):
 
 
 def check_column_collapse(args, work, failures):
-    # The a = 0.5 case of tests/column_collapse.py at its CI size (5 mm cells, 3200 particles,
-    # t_end 0.707 s); explicit dt 1.17e-4 s (the wave speed of the sand, 17 m/s), the implicit run
-    # takes fixed steps of 10x that.
-    case = column_collapse.Case(0.5, column_collapse.ci_cells(0.5), 0.005)
+    # The a = 0.5 case of tests/column_collapse.py at its CI cell size (5 mm cells, t_end 0.707 s)
+    # with 4 particles per cell (3200 particles; the validation's 16 make the deposit converge,
+    # this compares two integrators on the same particles); explicit dt 1.17e-4 s (the wave speed
+    # of the sand, 17 m/s), the implicit run takes fixed steps of 10x that.
+    case = column_collapse.Case(0.5, column_collapse.ci_cells(0.5), 0.005, ppc=4)
     # A diagnostics row every step (the scene has one every 20): the explicit run's largest dt.
     cc_args = argparse.Namespace(firn=args.firn, ranks=args.ranks, set=["output.diagnostics_interval=1"],
                                  timeout=600)
