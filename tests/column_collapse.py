@@ -60,8 +60,9 @@ Tolerances (relative to Lube's law; --runout-tol / --height-tol T replace them b
     narrow channel to 0.9 in a wide one; Firn with the friction of two walls 0.1 m apart put
     in by hand, 4 particles per cell: a = 6 runout +26 % -> -1 %, bench/README.md), and
     plane-strain DEM of glass beads (K. Kumar, PhD thesis, Cambridge 2015, ch. 4) gives 1.67 a
-    and 2.5 a^(2/3), i.e. +39 % and +32 % on Lube. Firn at a = 6 with 16, 25, 36 particles per cell: +37 %, +32 %, +36 % (the
-    chaotic flow's scatter between set-ups is a few per cent, hence +45 % for the tall column).
+    and 2.5 a^(2/3), i.e. +39 % and +32 % on Lube. Firn at a = 6 with 16, 25, 36 particles
+    per cell: +37 %, +32 %, +36 % (the chaotic flow's scatter between set-ups is a few per
+    cent, hence +45 % for the tall column).
   * height, a < 1.8: +-5 %. The top of a low column does not move, so H_inf = H0 is sharp.
   * height, a > 2.8: -25 % / +15 %. Firn at the CI size: -15 %; with cells half as big
     (bench/column_collapse.py) -21 % (constant friction) and -18 % with mu(I) (the issue's
