@@ -65,8 +65,9 @@ Tolerances (relative to Lube's law; --runout-tol / --height-tol T replace them b
     cent, hence +45 % for the tall column).
   * height, a < 1.8: +-5 %. The top of a low column does not move, so H_inf = H0 is sharp.
   * height, a > 2.8: -25 % / +15 %. Firn at the CI size: -15 %; with cells half as big
-    (bench/column_collapse.py) -21 % (constant friction) and -18 % with mu(I) (the issue's
-    target: within -20 %; `validation_column_collapse_a6_mu_i_np2` checks it at +-20 %).
+    (bench/column_collapse.py) -21 % (constant friction) and -18 % with mu(I) (-20 % and
+    -19 % at 1.67 and 1.25 mm; the issue's target: within -20 %;
+    `validation_column_collapse_a6_mu_i_np2` checks it at +-20 %).
 The runout depends on the threshold, most at large a, where the tail is long and thin: at
 the CI size a 5 mm threshold gives +15 % instead of +37 % at a = 6, +9 % instead of +13 % at
 a = 0.5. 2.5 mm is the CI's half cell layer, the threshold chosen before the runs.
