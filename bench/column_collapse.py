@@ -43,7 +43,7 @@ def main(argv=None):
     ap.add_argument("--firn", default=None, help="the firn executable (default BUILD/firn)")
     ap.add_argument("--aspect-ratios", default="0.5,1,3,6")
     ap.add_argument("--refine", type=int, default=2, help="cells are 5 mm / REFINE")
-    ap.add_argument("--ppc", type=int, default=16, help="particles per cell (a square number)")
+    ap.add_argument("--ppc", type=int, default=cc.PPC, help=f"particles per cell, a square number ({cc.PPC})")
     ap.add_argument("--ranks", type=int, default=2)
     ap.add_argument("--out", default=os.path.join(tempfile.gettempdir(), "firn-column-collapse"))
     ap.add_argument("--set", action="append", default=[], help="extra firn --set for every case")

@@ -94,6 +94,7 @@ import firn_run  # noqa: E402
 
 SCENE = os.path.join(HERE, "scenes", "column_collapse_validation.toml")
 G = 9.81
+PPC = 16  # particles per cell of the validation (see above: the deposit no longer changes with more)
 
 
 # ---------------------------------------------------------------- the published laws
@@ -132,7 +133,7 @@ def regime(a):
 class Case:
     """Aspect ratio a, cell size dx, L0 = cells_l0 * dx, H0 = a L0 (a whole number of cells)."""
 
-    def __init__(self, a, cells_l0, dx, ppc=16):
+    def __init__(self, a, cells_l0, dx, ppc=PPC):
         self.a = a
         self.dx = dx
         self.ppc = ppc
@@ -263,7 +264,7 @@ def evaluate(args, case, out):
                 law_h=law_h, err_h=err_h, ke=ke_ratio, far=far, problems=problems)
 
 
-def parse_case(text, default_cells, default_dx, ppc=16):
+def parse_case(text, default_cells, default_dx, ppc):
     parts = text.split(":")
     a = float(parts[0])
     cells = int(parts[1]) if len(parts) > 1 and parts[1] else default_cells(a)
@@ -285,8 +286,7 @@ def main(argv=None):
     ap.add_argument("--case", action="append", default=[],
                     help="A[:CELLS_ACROSS_L0[:DX]]; default: 0.5 and 6 at the CI size")
     ap.add_argument("--dx", type=float, default=0.005)
-    ap.add_argument("--ppc", type=int, default=16,
-                    help="particles per cell, a square number (16: the deposit no longer changes with it)")
+    ap.add_argument("--ppc", type=int, default=PPC, help=f"particles per cell, a square number ({PPC})")
     ap.add_argument("--set", action="append", default=[], help="extra firn --set for every case")
     ap.add_argument("--min-thickness", type=float, default=0.0025, help="deposit threshold [m]")
     ap.add_argument("--runout-tol", type=float, default=None, help="default: by regime")

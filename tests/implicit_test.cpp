@@ -285,12 +285,6 @@ TEST(ImplicitTaylor, NeoHookeanAPIC3D) { taylor_test<3>("neo_hookean", {}, Trans
 
 namespace {
 
-// The block-Jacobi preconditioner's blocks are the Hessian's diagonal blocks: for unit vectors
-// e on sample nodes with mass (one node at a time, on each rank in turn), the preconditioner
-// applied to H e gives back e on that node (B_k^-1 (H e)_k = B_k^-1 B_k e_i), and the diagonal
-// (-implicit_pc_type jacobi) is (H e)_k,i. With and without the PSD projection, for the elastic,
-// snow and sand models, constrained nodes included. Tolerance 1e-10 (one 2x2 inverse of a block
-// whose condition number is below 1e3 here); a block off by a factor or a missing term fails.
 /// The owned nodes with mass (indices into the owned array), the nodes both tests probe.
 std::vector<PetscInt> nodes_with_mass(const std::vector<double>& mass) {
   std::vector<PetscInt> massive;
@@ -299,6 +293,12 @@ std::vector<PetscInt> nodes_with_mass(const std::vector<double>& mass) {
   return massive;
 }
 
+// The block-Jacobi preconditioner's blocks are the Hessian's diagonal blocks: for unit vectors
+// e on sample nodes with mass (one node at a time, on each rank in turn), the preconditioner
+// applied to H e gives back e on that node (B_k^-1 (H e)_k = B_k^-1 B_k e_i), and the diagonal
+// (-implicit_pc_type jacobi) is (H e)_k,i. With and without the PSD projection, for the elastic,
+// snow and sand models, constrained nodes included. Tolerance 1e-10 (one 2x2 inverse of a block
+// whose condition number is below 1e3 here); a block off by a factor or a missing term fails.
 TEST(ImplicitPreconditioner, BlocksAreTheHessiansDiagonalBlocks) {
   for (const char* model : {"neo_hookean", "snow", "drucker_prager"}) {
     ::Setup<2> s({std::string("materials.m.model=\"") + model + "\""}, 2e-3, 0.0, ImplicitPreconditioner::block_jacobi);
