@@ -554,141 +554,158 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
   // one SVD or strain series per particle.
   constexpr bool batched_projection = fast && dim == 3 && detail::has_batched_projection<Model, dim>::value;
   [[maybe_unused]] DeferredProjections<Model> deferred;
-  for (std::size_t p = begin; p < end; ++p) {
-    const Eigen::Map<const Vec<dim>> x(&P.x[dim * p]), v(&P.v[dim * p]);
+  // A block at a time: first every particle's gather, update and stores, then the block's
+  // health checks and ownership tests on the stored fields. With the checks in the same loop,
+  // each particle's chain (gather, F update, the read-back of F, the tests) was longer than the
+  // core keeps in flight, and the next particle's gather waited for it (measured: G2P 12 %
+  // faster apart, bench/README.md). The order of the reports and of the deferred projections
+  // is the particles' order either way.
+  constexpr std::size_t block = 32;
+  double speed2_of[block], grid_speed2_of[block];
+  for (std::size_t first = begin; first < end; first += block) {
+    const std::size_t last = std::min(end, first + block);
+    for (std::size_t p = first; p < last; ++p) {
+      const Eigen::Map<const Vec<dim>> x(&P.x[dim * p]), v(&P.v[dim * p]);
 
-    // Gather from the stencil: v = sum w v_i, B = sum w v_i (a - fx)^T, grad v = sum v_i grad w^T
-    // (and for FLIP the old velocity). Plain arrays keep the accumulators in registers.
-    const Box<dim, Kernel> box(x.data(), grid, L);
-    Vec<dim> v_grid, v_old = Vec<dim>::Zero();
-    Mat<dim> B = Mat<dim>::Zero(), grad_v = Mat<dim>::Zero();
-    [[maybe_unused]] MlsSums<dim> sums;
-    if constexpr (fast && scheme == Transfer::mls) {
-      sums = gather_mls<dim, Kernel>(box, L, local);
-      for (int i = 0; i < dim; ++i) {
-        v_grid[i] = momentum<dim>(sums.v, i);
-        if constexpr (!simd_update)
-          for (int j = 0; j < dim; ++j) B(i, j) = momentum<dim>(sums.b[j], i);
-      }
-    } else if constexpr (fast) {
-      const GradientSums<dim> g = gather_gradient<dim, Kernel, scheme>(box, L, local);
-      for (int i = 0; i < dim; ++i) {
-        v_grid[i] = momentum<dim>(g.v, i);
-        if constexpr (scheme == Transfer::flip) v_old[i] = momentum<dim>(g.old, i);
-        for (int j = 0; j < dim; ++j) {
-          grad_v(i, j) = momentum<dim>(g.g[j], i);
-          if constexpr (scheme == Transfer::apic) B(i, j) = momentum<dim>(g.b[j], i);
+      // Gather from the stencil: v = sum w v_i, B = sum w v_i (a - fx)^T, grad v = sum v_i grad w^T
+      // (and for FLIP the old velocity). Plain arrays keep the accumulators in registers.
+      const Box<dim, Kernel> box(x.data(), grid, L);
+      Vec<dim> v_grid, v_old = Vec<dim>::Zero();
+      Mat<dim> B = Mat<dim>::Zero(), grad_v = Mat<dim>::Zero();
+      [[maybe_unused]] MlsSums<dim> sums;
+      if constexpr (fast && scheme == Transfer::mls) {
+        sums = gather_mls<dim, Kernel>(box, L, local);
+        for (int i = 0; i < dim; ++i) {
+          v_grid[i] = momentum<dim>(sums.v, i);
+          if constexpr (!simd_update)
+            for (int j = 0; j < dim; ++j) B(i, j) = momentum<dim>(sums.b[j], i);
         }
-      }
-    } else {
-      // v = sum w v_i, B = sum w v_i (a - fx)^T (APIC, MLS), grad v = sum v_i grad w^T (all but
-      // MLS, whose velocity gradient is its affine matrix), FLIP: old velocity.
-      constexpr bool with_B = scheme == Transfer::apic || scheme == Transfer::mls;
-      constexpr bool with_grad = scheme != Transfer::mls;
-      double vg[dim] = {}, vo[dim] = {}, Bs[dim][dim] = {}, Gs[dim][dim] = {};
-      for (int c = 0; c < box.nz; ++c)
-        for (int b = 0; b < box.n; ++b) {
-          const double wbc = box.w[1][b] * box.w[2][c];
-          const double* row = local + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
-          for (int a = 0; a < box.n; ++a) {
-            const double* node = row + a * L.stride[0];
-            const double wt = box.w[0][a] * wbc;
-            const double off[3] = {box.d[0][a], box.d[1][b], box.d[2][c]};
-            const double grad[3] = {box.dw[0][a] * wbc, box.w[0][a] * box.dw[1][b] * box.w[2][c],
-                                    box.w[0][a] * box.w[1][b] * box.dw[2][c]};
-            for (int i = 0; i < dim; ++i) {
-              const double wv = wt * node[1 + i];
-              vg[i] += wv;
-              if constexpr (scheme == Transfer::flip) vo[i] += wt * node[1 + dim + i];
-              for (int j = 0; j < dim; ++j) {
-                if constexpr (with_B) Bs[i][j] += wv * off[j];
-                if constexpr (with_grad) Gs[i][j] += node[1 + i] * grad[j];
+      } else if constexpr (fast) {
+        const GradientSums<dim> g = gather_gradient<dim, Kernel, scheme>(box, L, local);
+        for (int i = 0; i < dim; ++i) {
+          v_grid[i] = momentum<dim>(g.v, i);
+          if constexpr (scheme == Transfer::flip) v_old[i] = momentum<dim>(g.old, i);
+          for (int j = 0; j < dim; ++j) {
+            grad_v(i, j) = momentum<dim>(g.g[j], i);
+            if constexpr (scheme == Transfer::apic) B(i, j) = momentum<dim>(g.b[j], i);
+          }
+        }
+      } else {
+        // v = sum w v_i, B = sum w v_i (a - fx)^T (APIC, MLS), grad v = sum v_i grad w^T (all but
+        // MLS, whose velocity gradient is its affine matrix), FLIP: old velocity.
+        constexpr bool with_B = scheme == Transfer::apic || scheme == Transfer::mls;
+        constexpr bool with_grad = scheme != Transfer::mls;
+        double vg[dim] = {}, vo[dim] = {}, Bs[dim][dim] = {}, Gs[dim][dim] = {};
+        for (int c = 0; c < box.nz; ++c)
+          for (int b = 0; b < box.n; ++b) {
+            const double wbc = box.w[1][b] * box.w[2][c];
+            const double* row = local + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
+            for (int a = 0; a < box.n; ++a) {
+              const double* node = row + a * L.stride[0];
+              const double wt = box.w[0][a] * wbc;
+              const double off[3] = {box.d[0][a], box.d[1][b], box.d[2][c]};
+              const double grad[3] = {box.dw[0][a] * wbc, box.w[0][a] * box.dw[1][b] * box.w[2][c],
+                                      box.w[0][a] * box.w[1][b] * box.dw[2][c]};
+              for (int i = 0; i < dim; ++i) {
+                const double wv = wt * node[1 + i];
+                vg[i] += wv;
+                if constexpr (scheme == Transfer::flip) vo[i] += wt * node[1 + dim + i];
+                for (int j = 0; j < dim; ++j) {
+                  if constexpr (with_B) Bs[i][j] += wv * off[j];
+                  if constexpr (with_grad) Gs[i][j] += node[1 + i] * grad[j];
+                }
               }
             }
           }
-        }
-      for (int i = 0; i < dim; ++i) {
-        v_grid[i] = vg[i];
-        v_old[i] = vo[i];
-        for (int j = 0; j < dim; ++j) B(i, j) = Bs[i][j], grad_v(i, j) = Gs[i][j];
-      }
-    }
-    // Work on local copies and store each field once: the particle arrays may alias as far as
-    // the compiler knows, which would otherwise force a reload after every store.
-    // (Element loops: GCC called Eigen's scalar * 3x3 assignment out of line.)
-    Mat<dim> C_new, F_new;
-    if constexpr (simd_update) {
-      mls_update_store(sums, Dinv * dx, dt, &P.C[nm * p], &P.F[nm * p]);
-      F_new = Eigen::Map<const Mat<dim>>(&P.F[nm * p]);  // for the return mapping and the checks
-    } else {
-      if constexpr (scheme == Transfer::mls || scheme == Transfer::apic)
-        for (int k = 0; k < nm; ++k) C_new.data()[k] = (Dinv * dx) * B.data()[k];
-      if constexpr (scheme == Transfer::mls) {
-        grad_v = C_new;  // MLS uses the affine matrix as the velocity gradient (Hu et al. 2018)
-      } else {
-        grad_v *= inv_dx;
-        if constexpr (scheme != Transfer::apic) C_new = grad_v;  // kept for viscosity, not transferred
-      }
-      // F <- (I + dt grad v) F, written out: Eigen's generic 3x3 product on Maps costs twice as much.
-      const double* Fo = &P.F[nm * p];
-      for (int j = 0; j < dim; ++j)
         for (int i = 0; i < dim; ++i) {
-          double sum = 0;
-          for (int k = 0; k < dim; ++k) sum += grad_v(i, k) * Fo[k + j * dim];
-          F_new(i, j) = Fo[i + j * dim] + dt * sum;
+          v_grid[i] = vg[i];
+          v_old[i] = vo[i];
+          for (int j = 0; j < dim; ++j) B(i, j) = Bs[i][j], grad_v(i, j) = Gs[i][j];
         }
-    }
-    Vec<dim> v_new = v_grid;
-    if constexpr (scheme == Transfer::flip) v_new = flip_blend * (Vec<dim>(v) + v_grid - v_old) + (1 - flip_blend) * v_grid;
-    if constexpr (batched_projection) {
-      // The return mapping waits for a batch (below, after F is stored); the checks look at the
-      // trial F, which the mapping keeps finite and J > 0.
-    } else if constexpr (detail::has_state<Model>::value) {
-      // A return mapping that yields changes the plastic state (its first slot): counted.
-      const StateOut state = P.model_state(p);
-      const double plastic = state[0];
-      project(model, F_new, state, dt);
-      report.yielded += state[0] != plastic;
-    } else {
-      project(model, F_new, P.model_state(p), dt);
-    }
-    const Vec<dim> x_new = (Vec<dim>(x) + dt * v_grid).cwiseMax(clamp_lower).cwiseMin(clamp_upper);
-
-    const double speed2 = v_new.squaredNorm();
-    // One branch for every health check (rarely taken): finiteness of v and F, the CFL
-    // condition on the displacement, and no inversion for models that cannot take it.
-    const bool finite = std::isfinite(speed2 + F_new.sum());
-    const bool cfl = v_grid.squaredNorm() * dt * dt <= dx * dx;
-    const bool inverted = !Model::allows_inversion && !(F_new.determinant() > 0);
-    if (!(finite && cfl && !inverted) && report.bad_particle == G2PReport::none) {
-      report.bad_particle = p;
-      report.problem = !finite ? "velocity or deformation gradient is not finite"
-                       : !cfl  ? "moved more than one cell in a step (CFL condition violated)"
-                               : "deformation gradient inverted (J <= 0)";
-    }
-    max_speed2 = std::max(max_speed2, speed2);
-    // Walls are impenetrable (x_new is clamped into the domain): a particle leaves it only
-    // through an open face, and is then removed before anything uses its stencil again.
-    bool outside = false;
-    if (open_faces)
-      for (int d = 0; d < dim; ++d) outside = outside || !(x_new[d] >= lower[d] && x_new[d] <= upper[d]);
-    if (outside)
-      report.left_domain.push_back(p);
-    else if (!owned.contains(grid.template owner_node<Kernel>(x_new.data())))
-      report.left_owned.push_back(p);
-    for (int i = 0; i < dim; ++i) {
-      P.x[dim * p + i] = x_new[i];
-      P.v[dim * p + i] = v_new[i];
-    }
-    if constexpr (!simd_update) {
-      for (int k = 0; k < nm; ++k) {
-        P.C[nm * p + k] = C_new.data()[k];
-        P.F[nm * p + k] = F_new.data()[k];
       }
-    } else if constexpr (detail::has_project<Model, dim>::value || detail::has_timed_project<Model, dim>::value) {
-      for (int k = 0; k < nm; ++k) P.F[nm * p + k] = F_new.data()[k];  // the return mapping's F
+      // Work on local copies and store each field once: the particle arrays may alias as far as
+      // the compiler knows, which would otherwise force a reload after every store.
+      // (Element loops: GCC called Eigen's scalar * 3x3 assignment out of line.)
+      Mat<dim> C_new, F_new;
+      if constexpr (simd_update) {
+        mls_update_store(sums, Dinv * dx, dt, &P.C[nm * p], &P.F[nm * p]);
+        F_new = Eigen::Map<const Mat<dim>>(&P.F[nm * p]);  // for the return mapping and the checks
+      } else {
+        if constexpr (scheme == Transfer::mls || scheme == Transfer::apic)
+          for (int k = 0; k < nm; ++k) C_new.data()[k] = (Dinv * dx) * B.data()[k];
+        if constexpr (scheme == Transfer::mls) {
+          grad_v = C_new;  // MLS uses the affine matrix as the velocity gradient (Hu et al. 2018)
+        } else {
+          grad_v *= inv_dx;
+          if constexpr (scheme != Transfer::apic) C_new = grad_v;  // kept for viscosity, not transferred
+        }
+        // F <- (I + dt grad v) F, written out: Eigen's generic 3x3 product on Maps costs twice as much.
+        const double* Fo = &P.F[nm * p];
+        for (int j = 0; j < dim; ++j)
+          for (int i = 0; i < dim; ++i) {
+            double sum = 0;
+            for (int k = 0; k < dim; ++k) sum += grad_v(i, k) * Fo[k + j * dim];
+            F_new(i, j) = Fo[i + j * dim] + dt * sum;
+          }
+      }
+      Vec<dim> v_new = v_grid;
+      if constexpr (scheme == Transfer::flip) v_new = flip_blend * (Vec<dim>(v) + v_grid - v_old) + (1 - flip_blend) * v_grid;
+      if constexpr (batched_projection) {
+        // The return mapping waits for a batch (below, after F is stored); the checks look at the
+        // trial F, which the mapping keeps finite and J > 0.
+      } else if constexpr (detail::has_state<Model>::value) {
+        // A return mapping that yields changes the plastic state (its first slot): counted.
+        const StateOut state = P.model_state(p);
+        const double plastic = state[0];
+        project(model, F_new, state, dt);
+        report.yielded += state[0] != plastic;
+      } else {
+        project(model, F_new, P.model_state(p), dt);
+      }
+      const Vec<dim> x_new = (Vec<dim>(x) + dt * v_grid).cwiseMax(clamp_lower).cwiseMin(clamp_upper);
+
+      speed2_of[p - first] = v_new.squaredNorm();
+      grid_speed2_of[p - first] = v_grid.squaredNorm();
+      for (int i = 0; i < dim; ++i) {
+        P.x[dim * p + i] = x_new[i];
+        P.v[dim * p + i] = v_new[i];
+      }
+      if constexpr (!simd_update) {
+        for (int k = 0; k < nm; ++k) {
+          P.C[nm * p + k] = C_new.data()[k];
+          P.F[nm * p + k] = F_new.data()[k];
+        }
+      } else if constexpr (detail::has_project<Model, dim>::value || detail::has_timed_project<Model, dim>::value) {
+        for (int k = 0; k < nm; ++k) P.F[nm * p + k] = F_new.data()[k];  // the return mapping's F
+      }
     }
-    if constexpr (batched_projection) deferred.add(p, F_new, &P.model_state(p)[0], model, P.F.data(), dt, report);
+    for (std::size_t p = first; p < last; ++p) {
+      const Mat<dim> F_new = Eigen::Map<const Mat<dim>>(&P.F[nm * p]);  // after the return mapping, or the trial F (batched)
+      const Eigen::Map<const Vec<dim>> x_new(&P.x[dim * p]);
+      const double speed2 = speed2_of[p - first];
+      // One branch for every health check (rarely taken): finiteness of v and F, the CFL
+      // condition on the displacement, and no inversion for models that cannot take it.
+      const bool finite = std::isfinite(speed2 + F_new.sum());
+      const bool cfl = grid_speed2_of[p - first] * dt * dt <= dx * dx;
+      const bool inverted = !Model::allows_inversion && !(F_new.determinant() > 0);
+      if (!(finite && cfl && !inverted) && report.bad_particle == G2PReport::none) {
+        report.bad_particle = p;
+        report.problem = !finite ? "velocity or deformation gradient is not finite"
+                         : !cfl  ? "moved more than one cell in a step (CFL condition violated)"
+                                 : "deformation gradient inverted (J <= 0)";
+      }
+      max_speed2 = std::max(max_speed2, speed2);
+      // Walls are impenetrable (x_new is clamped into the domain): a particle leaves it only
+      // through an open face, and is then removed before anything uses its stencil again.
+      bool outside = false;
+      if (open_faces)
+        for (int d = 0; d < dim; ++d) outside = outside || !(x_new[d] >= lower[d] && x_new[d] <= upper[d]);
+      if (outside)
+        report.left_domain.push_back(p);
+      else if (!owned.contains(grid.template owner_node<Kernel>(x_new.data())))
+        report.left_owned.push_back(p);
+      if constexpr (batched_projection) deferred.add(p, F_new, &P.model_state(p)[0], model, P.F.data(), dt, report);
+    }
   }
   if constexpr (batched_projection) deferred.finish(model, P.F.data(), dt, report);
   report.max_speed = std::sqrt(max_speed2);
