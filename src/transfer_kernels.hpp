@@ -63,6 +63,40 @@ struct Box {
     }
     origin = L.offset(base);
   }
+  FIRN_INLINE double weight(int ax, int a) const { return w[ax][a]; }
+  FIRN_INLINE double offset(int ax, int a) const { return d[ax][a]; }
+};
+
+/// The 3-D quadratic stencil of the fast MLS P2G with the axes in SIMD lanes: node a's weights
+/// and offsets on the three axes are one vector each (lane 3 unused). The same arithmetic as
+/// Box on each lane, so the same values bit for bit, in a third of the instructions: P2G's
+/// per-particle work before its scatter was scalar code (measured: the NH cube's P2G 0.285 ->
+/// 0.265 s, bench/README.md). G2P keeps Box: its gather was 2 % slower with the lanes.
+struct QuadraticLanes {
+  static constexpr int n = 3, nz = 3;
+  typedef double Lanes __attribute__((vector_size(32)));
+  typedef long long Ints __attribute__((vector_size(32)));
+  Lanes w[3], d[3];
+  std::ptrdiff_t origin;
+
+  FIRN_INLINE QuadraticLanes(const double* x, const Grid<3>& grid, const LocalLayout<3>& L) {
+    const Vec<3>& o = grid.origin();
+    const Lanes xv = {x[0], x[1], x[2], x[2]}, ov = {o[0], o[1], o[2], o[2]};
+    const Lanes xg = (xv - ov) * grid.inv_dx();  // Grid::grid_coordinate
+    // floor(xg - 0.5) (QuadraticBSpline::base): truncated, then one less where that rounded up.
+    const Lanes y = xg - 0.5;
+    const Ints t = __builtin_convertvector(y, Ints);
+    const Ints base = t + (__builtin_convertvector(t, Lanes) > y);
+    const Lanes fx = xg - __builtin_convertvector(base, Lanes);
+    const Lanes d0 = 1.5 - fx, d1 = fx - 1.0, d2 = fx - 0.5;
+    w[0] = 0.5 * d0 * d0;
+    w[1] = 0.75 - d1 * d1;
+    w[2] = 0.5 * d2 * d2;
+    for (int a = 0; a < n; ++a) d[a] = double(a) - fx;
+    origin = L.offset({PetscInt(base[0]), PetscInt(base[1]), PetscInt(base[2])});
+  }
+  FIRN_INLINE double weight(int ax, int a) const { return w[a][ax]; }
+  FIRN_INLINE double offset(int ax, int a) const { return d[a][ax]; }
 };
 
 /// Call f(begin, end, model) once per run of consecutive particles with the same material.
@@ -224,7 +258,9 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
       tau = force_matrix<terms, dim>(model, force, F, C, P.model_state(p), p);
     }
     const double m = P.mass[p], vol = P.volume0[p];
-    const Box<dim, Kernel> box(&P.x[dim * p], grid, L);
+    using Stencil =
+        std::conditional_t<dim == 3 && std::is_same_v<Kernel, QuadraticBSpline>, QuadraticLanes, Box<dim, Kernel>>;
+    const Stencil box(&P.x[dim * p], grid, L);
     // (Built whole, from scalars: lane-by-lane stores read back as a vector stall on store
     // forwarding.)
     Mat<dim> A;
@@ -247,16 +283,16 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
     // d_c col[2]) and Y = w_b w_c col[0]: two FMAs. X and Y are built a factor at a time, the
     // parts of a layer c once (Z, U, V), so that a row costs three operations.
     double wd0[n], wd1[n];
-    for (int a = 0; a < n; ++a) wd0[a] = box.w[0][a] * box.d[0][a], wd1[a] = box.w[1][a] * box.d[1][a];
-    for (int c = 0; c < Box<dim, Kernel>::nz; ++c) {
-      const double wc = box.w[2][c];
-      const Slots<dim> Z = wc * (base + box.d[2][c] * col[2]), U = wc * col[1], V = wc * col[0];
+    for (int a = 0; a < n; ++a) wd0[a] = box.weight(0, a) * box.offset(0, a), wd1[a] = box.weight(1, a) * box.offset(1, a);
+    for (int c = 0; c < Stencil::nz; ++c) {
+      const double wc = box.weight(2, c);
+      const Slots<dim> Z = wc * (base + box.offset(2, c) * col[2]), U = wc * col[1], V = wc * col[0];
       for (int b = 0; b < n; ++b) {
         double* row = target + box.origin + b * L.stride[1] + (dim == 3 ? c * L.stride[2] : 0);
-        const Slots<dim> X = box.w[1][b] * Z + wd1[b] * U, Y = box.w[1][b] * V;
+        const Slots<dim> X = box.weight(1, b) * Z + wd1[b] * U, Y = box.weight(1, b) * V;
         for (int a = 0; a < n; ++a) {
           double* node = row + a * L.stride[0];
-          store_slots<dim>(node, load_slots<dim>(node) + box.w[0][a] * X + wd0[a] * Y);
+          store_slots<dim>(node, load_slots<dim>(node) + box.weight(0, a) * X + wd0[a] * Y);
         }
       }
     }
