@@ -69,9 +69,10 @@ struct Box {
 
 /// The 3-D quadratic stencil of the fast MLS P2G with the axes in SIMD lanes: node a's weights
 /// and offsets on the three axes are one vector each (lane 3 unused). The same arithmetic as
-/// Box on each lane, so the same values bit for bit, in a third of the instructions: P2G's
-/// per-particle work before its scatter was scalar code (measured: the NH cube's P2G 0.285 ->
-/// 0.265 s, bench/README.md). G2P keeps Box: its gather was 2 % slower with the lanes.
+/// Box on each lane, so the same values bit for bit, but one vector operation for three scalar
+/// ones: P2G's per-particle work before its scatter was scalar code (measured: the NH cube's
+/// P2G 0.285 -> 0.265 s, bench/README.md). G2P keeps Box: its gather was 3 % slower with the
+/// lanes.
 struct QuadraticLanes {
   static constexpr int n = 3, nz = 3;
   typedef double Lanes __attribute__((vector_size(32)));
