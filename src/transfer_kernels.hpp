@@ -189,6 +189,40 @@ struct has_batched_kirchhoff<Model, dim,
                                  std::declval<const Mat<dim>*>(), std::declval<const double*>(), std::declval<Mat<dim>*>()))>>
     : std::true_type {};
 
+template <class Model, class = void>
+struct has_kirchhoff_coefficients : std::false_type {};
+template <class Model>
+struct has_kirchhoff_coefficients<Model, std::void_t<decltype(std::declval<const Model&>().kirchhoff_coefficients(0.0))>>
+    : std::true_type {};
+
+/// The explicit 3-D MLS P2G's affine columns col[j] = (0, A e_j), A = mdx C - k tau, for a
+/// stress tau = a F F^T + b I (kirchhoff_coefficients: Neo-Hookean), built from F's and C's
+/// columns as four-lane loads: F F^T e_j = sum_k F e_k F(j, k). Lane 0 (the mass slot) is
+/// zero. Building tau and A as 3x3 matrices and then the slots from A's columns was scalar
+/// code and lane inserts (measured: the NH cube's P2G 0.945x this way, bench/README.md).
+FIRN_INLINE void affine_slots_of_left_cauchy_green(const double* F, const double* C, std::array<double, 2> ab, double mdx,
+                                                   double k, Lanes4 col[3]) {
+  typedef long long Ints4 __attribute__((vector_size(32)));
+  const Lanes4 zero = {0, 0, 0, 0};
+  // Column j in lanes 1..3: columns 1 and 2 loaded from the double before them, column 0
+  // shifted up (every load stays inside the particle's nine doubles).
+  Lanes4 f0, f1, f2, c0, c1, c2;
+  std::memcpy(&f0, F, sizeof f0);
+  std::memcpy(&f1, F + 2, sizeof f1);
+  std::memcpy(&f2, F + 5, sizeof f2);
+  std::memcpy(&c0, C, sizeof c0);
+  std::memcpy(&c1, C + 2, sizeof c1);
+  std::memcpy(&c2, C + 5, sizeof c2);
+  f0 = __builtin_shuffle(zero, f0, Ints4{0, 4, 5, 6});
+  c0 = __builtin_shuffle(zero, c0, Ints4{0, 4, 5, 6});
+  const Lanes4 c[3] = {c0, c1, c2};
+  for (int j = 0; j < 3; ++j) {
+    Lanes4 tau = ab[0] * (f0 * F[j] + f1 * F[3 + j] + f2 * F[6 + j]);
+    tau[1 + j] += ab[1];
+    col[j] = __builtin_shuffle(mdx * c[j] - k * tau, zero, Ints4{4, 1, 2, 3});  // lane 0 from zero
+  }
+}
+
 /// The matrix a force P2G scatters for particle p: the given stress (the implicit update's
 /// P(F) F_n^T or its differential, P2GForce::stress) or the model's Kirchhoff stress at F.
 template <P2GTerms terms, int dim, class Model, class MatF, class MatC>
@@ -219,6 +253,11 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
   // particles before their stencil loops: every SIMD register is caller-saved, and with the
   // call inside, GCC spilled F (16 stores and loads) around it. Measured: see bench/README.md.
   constexpr bool split = with_force && has_split_kirchhoff<Model, dim>::value;
+  // 3-D, both terms (the explicit step, whose stress is always the model's own): the affine
+  // columns straight from F and C (affine_slots_of_left_cauchy_green).
+  constexpr bool split_in_lanes = split && dim == 3 && terms == P2GTerms::inertia_and_force &&
+                                  has_kirchhoff_coefficients<Model>::value;
+  assert(!split_in_lanes || !force.stress);
   // 3-D snow: the stresses of a block computed kSvdBatch at a time (kirchhoff_batch) before
   // their stencil loops, the padding lanes identities.
   constexpr bool batched = with_force && dim == 3 && has_batched_kirchhoff<Model, dim>::value;
@@ -250,7 +289,9 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
     // the call.
     const Eigen::Map<const Mat<dim>> C(&P.C[nm * p]), F(&Fs[nm * p]);
     Mat<dim> tau;
-    if constexpr (split) {
+    if constexpr (split_in_lanes) {
+      // tau is never formed (below)
+    } else if constexpr (split) {
       tau = force.stress ? force_matrix<terms, dim>(model, force, F, C, P.model_state(p), p)
                          : model.kirchhoff_from(F, scalars[(p - begin) % block]);
     } else if constexpr (batched) {
@@ -265,7 +306,9 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
     // (Built whole, from scalars: lane-by-lane stores read back as a vector stall on store
     // forwarding.)
     Mat<dim> A;
-    if constexpr (terms == P2GTerms::inertia_and_force)
+    if constexpr (split_in_lanes)
+      ;  // the columns straight from F and C (below)
+    else if constexpr (terms == P2GTerms::inertia_and_force)
       A = (m * dx) * C - (force.scale * vol * Dinv * dx) * tau;
     else if constexpr (with_inertia)
       A = (m * dx) * C;
@@ -279,7 +322,11 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
       base = make_slots<dim>(m, mv);
     }
     Slots<dim> col[3] = {};
-    for (int j = 0; j < dim; ++j) col[j] = make_slots<dim>(0.0, A.col(j).data());
+    if constexpr (split_in_lanes)
+      affine_slots_of_left_cauchy_green(&Fs[nm * p], &P.C[nm * p], model.kirchhoff_coefficients(scalars[(p - begin) % block]),
+                                        m * dx, force.scale * vol * Dinv * dx, col);
+    else
+      for (int j = 0; j < dim; ++j) col[j] = make_slots<dim>(0.0, A.col(j).data());
     // Along a row node a gets w_a X + (w_a d_a) Y with X = w_b w_c (base + d_b col[1] +
     // d_c col[2]) and Y = w_b w_c col[0]: two FMAs. X and Y are built a factor at a time, the
     // parts of a layer c once (Z, U, V), so that a row costs three operations.

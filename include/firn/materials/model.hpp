@@ -31,6 +31,12 @@
 //                                                  on C = F^T F), so only the others are batched
 //   void kirchhoff_batch(const Mat* F, const double* s0, Mat* tau) const;  kirchhoff() of
 //                                                  kSvdBatch particles at once (the MLS P2G)
+// optionally, for an elastic model, kirchhoff() in two parts (Neo-Hookean; the MLS P2G):
+//   double kirchhoff_scalar(F) const;              its call to libm (ln J), made for a block
+//   Mat kirchhoff_from(F, double scalar) const;    the rest: kirchhoff() = this of that scalar
+//   std::array<double, 2> kirchhoff_coefficients(double scalar) const;  optional with them:
+//                                                  {a, b} with tau = a F F^T + b I (the 3-D
+//                                                  explicit P2G builds tau's columns in lanes)
 // optionally, a plastic model's flow inside an implicit step (FrozenFlow below; see DruckerPrager):
 //   static constexpr int flow_width;               doubles of a frozen return mapping (<= 3)
 //   void freeze_flow(F, StateIn, dt, double* f) const;  the return mapping's outcome at a trial F

@@ -2,6 +2,7 @@
 // P = mu (F - F^-T) + lambda ln J F^-T, so tau = mu (F F^T - I) + lambda ln J I.
 #pragma once
 
+#include <array>
 #include <cmath>
 #include <vector>
 
@@ -36,11 +37,14 @@ struct NeoHookean {
   /// stalled on store forwarding.)
   template <class MatF>
   double kirchhoff_scalar(const Eigen::MatrixBase<MatF>& F) const { return std::log(F.determinant()); }
+  /// tau = a F F^T + b I: {a, b} from ln J. (The 3-D MLS P2G builds tau's columns from them in
+  /// SIMD lanes, transfer_kernels.hpp, affine_slots_of_left_cauchy_green.)
+  std::array<double, 2> kirchhoff_coefficients(double logJ) const { return {mu, lambda * logJ - mu}; }
   template <class MatF>
   Mat<dim> kirchhoff_from(const Eigen::MatrixBase<MatF>& F, double logJ) const {
-    const double diagonal = lambda * logJ - mu;
-    Mat<dim> tau = mu * (F * F.transpose());
-    tau.diagonal().array() += diagonal;
+    const auto [a, b] = kirchhoff_coefficients(logJ);
+    Mat<dim> tau = a * (F * F.transpose());
+    tau.diagonal().array() += b;
     return tau;
   }
   double energy(const Mat<dim>& F, StateIn /*state*/) const {
