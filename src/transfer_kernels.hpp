@@ -290,7 +290,7 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
     const Eigen::Map<const Mat<dim>> C(&P.C[nm * p]), F(&Fs[nm * p]);
     Mat<dim> tau;
     if constexpr (split_in_lanes) {
-      // tau is never formed (below)
+      // tau is never formed: A's columns come straight from F and C (below)
     } else if constexpr (split) {
       tau = force.stress ? force_matrix<terms, dim>(model, force, F, C, P.model_state(p), p)
                          : model.kirchhoff_from(F, scalars[(p - begin) % block]);
@@ -306,14 +306,15 @@ void p2g_mls(const Particles<dim>& P, std::size_t begin, std::size_t end, const 
     // (Built whole, from scalars: lane-by-lane stores read back as a vector stall on store
     // forwarding.)
     Mat<dim> A;
-    if constexpr (split_in_lanes)
-      ;  // the columns straight from F and C (below)
-    else if constexpr (terms == P2GTerms::inertia_and_force)
+    if constexpr (split_in_lanes) {
+      // nor A
+    } else if constexpr (terms == P2GTerms::inertia_and_force) {
       A = (m * dx) * C - (force.scale * vol * Dinv * dx) * tau;
-    else if constexpr (with_inertia)
+    } else if constexpr (with_inertia) {
       A = (m * dx) * C;
-    else
+    } else {
       A = -(force.scale * vol * Dinv * dx) * tau;
+    }
     Slots<dim> base = {};
     if constexpr (with_inertia) {
       const double* v = &P.v[dim * p];
