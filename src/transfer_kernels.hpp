@@ -67,39 +67,6 @@ struct Box {
   FIRN_INLINE double offset(int ax, int a) const { return d[ax][a]; }
 };
 
-/// The 3-D quadratic stencil of the fast MLS P2G with the axes in SIMD lanes: node a's weights
-/// and offsets on the three axes are one vector each (lane 3 unused). The same arithmetic as
-/// Box on each lane, so the same values bit for bit, but one vector operation for three scalar
-/// ones: P2G's per-particle work before its scatter was scalar code (measured: the NH cube's
-/// P2G 0.285 -> 0.265 s, bench/README.md). G2P keeps Box: its gather was 3 % slower with the
-/// lanes.
-struct QuadraticLanes {
-  static constexpr int n = 3, nz = 3;
-  typedef double Lanes __attribute__((vector_size(32)));
-  typedef long long Ints __attribute__((vector_size(32)));
-  Lanes w[3], d[3];
-  std::ptrdiff_t origin;
-
-  FIRN_INLINE QuadraticLanes(const double* x, const Grid<3>& grid, const LocalLayout<3>& L) {
-    const Vec<3>& o = grid.origin();
-    const Lanes xv = {x[0], x[1], x[2], x[2]}, ov = {o[0], o[1], o[2], o[2]};
-    const Lanes xg = (xv - ov) * grid.inv_dx();  // Grid::grid_coordinate
-    // floor(xg - 0.5) (QuadraticBSpline::base): truncated, then one less where that rounded up.
-    const Lanes y = xg - 0.5;
-    const Ints t = __builtin_convertvector(y, Ints);
-    const Ints base = t + (__builtin_convertvector(t, Lanes) > y);
-    const Lanes fx = xg - __builtin_convertvector(base, Lanes);
-    const Lanes d0 = 1.5 - fx, d1 = fx - 1.0, d2 = fx - 0.5;
-    w[0] = 0.5 * d0 * d0;
-    w[1] = 0.75 - d1 * d1;
-    w[2] = 0.5 * d2 * d2;
-    for (int a = 0; a < n; ++a) d[a] = double(a) - fx;
-    origin = L.offset({PetscInt(base[0]), PetscInt(base[1]), PetscInt(base[2])});
-  }
-  FIRN_INLINE double weight(int ax, int a) const { return w[a][ax]; }
-  FIRN_INLINE double offset(int ax, int a) const { return d[a][ax]; }
-};
-
 /// Call f(begin, end, model) once per run of consecutive particles with the same material.
 template <int dim, class F>
 void for_each_material_run(const Particles<dim>& P, const std::vector<Material<dim>>& materials, F&& f) {
@@ -122,6 +89,37 @@ void for_each_material_run(const Particles<dim>& P, const std::vector<Material<d
 // Same arithmetic as p2g_run / g2p_run with scheme = mls.
 typedef double Lanes4 __attribute__((vector_size(32)));
 typedef double Lanes2 __attribute__((vector_size(16)));
+typedef long long Ints4 __attribute__((vector_size(32)));  // lane masks and indices of Lanes4
+
+/// The 3-D quadratic stencil of the fast MLS P2G with the axes in SIMD lanes: node a's weights
+/// and offsets on the three axes are one vector each (lane 3 unused). The same arithmetic as
+/// Box on each lane, so the same values bit for bit, but one vector operation for three scalar
+/// ones: P2G's per-particle work before its scatter was scalar code (measured: the NH cube's
+/// P2G 0.285 -> 0.265 s, bench/README.md). G2P keeps Box: its gather was 3 % slower with the
+/// lanes.
+struct QuadraticLanes {
+  static constexpr int n = 3, nz = 3;
+  Lanes4 w[3], d[3];
+  std::ptrdiff_t origin;
+
+  FIRN_INLINE QuadraticLanes(const double* x, const Grid<3>& grid, const LocalLayout<3>& L) {
+    const Vec<3>& o = grid.origin();
+    const Lanes4 xv = {x[0], x[1], x[2], x[2]}, ov = {o[0], o[1], o[2], o[2]};
+    const Lanes4 xg = (xv - ov) * grid.inv_dx();  // Grid::grid_coordinate
+    // floor(xg - 0.5) (QuadraticBSpline::base): truncated, then one less where that rounded up.
+    const Lanes4 y = xg - 0.5;
+    const Ints4 t = __builtin_convertvector(y, Ints4);
+    const Ints4 base = t + (__builtin_convertvector(t, Lanes4) > y);
+    const Lanes4 fx = xg - __builtin_convertvector(base, Lanes4);
+    Lanes4 dw[n];  // unused (MLS needs no kernel gradient)
+    QuadraticBSpline::weights(fx, w, dw);
+    for (int a = 0; a < n; ++a) d[a] = double(a) - fx;
+    origin = L.offset({PetscInt(base[0]), PetscInt(base[1]), PetscInt(base[2])});
+  }
+  FIRN_INLINE double weight(int ax, int a) const { return w[a][ax]; }
+  FIRN_INLINE double offset(int ax, int a) const { return d[a][ax]; }
+};
+
 
 /// 2-D slots: the mass, and the momentum as a two-lane vector.
 struct Slots2 {
@@ -202,7 +200,6 @@ struct has_kirchhoff_coefficients<Model, std::void_t<decltype(std::declval<const
 /// code and lane inserts (measured: the NH cube's P2G 0.945x this way, bench/README.md).
 FIRN_INLINE void affine_slots_of_left_cauchy_green(const double* F, const double* C, std::array<double, 2> ab, double mdx,
                                                    double k, Lanes4 col[3]) {
-  typedef long long Ints4 __attribute__((vector_size(32)));
   const Lanes4 zero = {0, 0, 0, 0};
   // Column j in lanes 1..3: columns 1 and 2 loaded from the double before them, column 0
   // shifted up (every load stays inside the particle's nine doubles).
@@ -714,7 +711,7 @@ void g2p_run(const double* local, const Grid<dim>& grid, const Model& model, dou
       Mat<dim> C_new, F_new;
       if constexpr (simd_update) {
         mls_update_store(sums, Dinv * dx, dt, &P.C[nm * p], &P.F[nm * p]);
-        F_new = Eigen::Map<const Mat<dim>>(&P.F[nm * p]);  // for the return mapping and the checks
+        F_new = Eigen::Map<const Mat<dim>>(&P.F[nm * p]);  // for the return mapping
       } else {
         if constexpr (scheme == Transfer::mls || scheme == Transfer::apic)
           for (int k = 0; k < nm; ++k) C_new.data()[k] = (Dinv * dx) * B.data()[k];

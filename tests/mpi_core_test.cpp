@@ -290,6 +290,12 @@ TEST(FastPath, CubicMatchesReference3D) {
     expect_fast_path_matches_reference<3>(moving_3d, s, cubic);
   }
 }
+// Neo-Hookean in 3-D: the explicit P2G builds its stress columns in SIMD lanes
+// (affine_slots_of_left_cauchy_green) rather than from a 3x3 tau, which only this model's
+// kirchhoff_coefficients select.
+TEST(FastPath, NeoHookeanMatchesReference3D) {
+  expect_fast_path_matches_reference<3>(moving_3d, Transfer::mls, {"materials.jelly.model=\"neo_hookean\""});
+}
 // A plastic model: the return mapping runs on the fast path's F (stored again after it).
 TEST(FastPath, SnowMatchesReference3D) {
   expect_fast_path_matches_reference<3>(moving_3d, Transfer::mls,

@@ -29,8 +29,10 @@ struct QuadraticBSpline {
   static int base(double xg) { return static_cast<int>(std::floor(xg - 0.5)); }
 
   /// Weights w[a] and derivatives dw[a] (w.r.t. xg) for nodes base + a, given fx = xg - base.
-  static void weights(double fx, double* w, double* dw) {
-    const double d0 = 1.5 - fx, d1 = fx - 1.0, d2 = fx - 0.5;
+  /// (T: double, or a GCC vector of doubles for several axes at once, transfer_kernels.hpp.)
+  template <class T>
+  static void weights(T fx, T* w, T* dw) {
+    const T d0 = 1.5 - fx, d1 = fx - 1.0, d2 = fx - 0.5;
     w[0] = 0.5 * d0 * d0;
     w[1] = 0.75 - d1 * d1;
     w[2] = 0.5 * d2 * d2;
