@@ -34,13 +34,15 @@ Boundaries<dim>::Boundaries(const DomainSpec& domain, const Grid<dim>& grid,
 }
 
 template <int dim>
-void Boundaries<dim>::apply(const Grid<dim>& grid, const NodeBox& box, double* nodes, double time) const {
+void Boundaries<dim>::apply(const Grid<dim>& grid, const NodeBox& box, const std::vector<NodeBox>& regions,
+                            double* nodes, double time) const {
   const int dof = grid.dof();
-  for_each_contact(grid, box, nodes, time,
-                   [&](PetscInt k, const Vec<dim>& normal, WallType type, double friction, const Vec<dim>& v_obstacle) {
-                     Eigen::Map<Vec<dim>> v(nodes + std::ptrdiff_t(k) * dof + 1);
-                     v = collide<dim>(v, normal, type, friction, v_obstacle);
-                   });
+  for (const NodeBox& region : regions)
+    for_each_contact(grid, box, region, nodes, time,
+                     [&](PetscInt k, const Vec<dim>& normal, WallType type, double friction, const Vec<dim>& v_obstacle) {
+                       Eigen::Map<Vec<dim>> v(nodes + std::ptrdiff_t(k) * dof + 1);
+                       v = collide<dim>(v, normal, type, friction, v_obstacle);
+                     });
 }
 
 template class Boundaries<2>;

@@ -132,6 +132,98 @@ Grid<dim>::Grid(MPI_Comm comm, const DomainSpec& domain, Spline spline, int dof,
       }
   std::sort(neighbours_.begin(), neighbours_.end());
   if (!one_vector_) build_ghost_sf();
+
+  // The exchange writes the ghost nodes, and the owned nodes that are a neighbour's ghosts: the
+  // layer as wide as the ghost layer along each face that has one.
+  interior_ = owned_;
+  for (int d = 0; d < 3; ++d) {
+    const PetscInt below = owned_.start[d] - ghosted_.start[d];
+    const PetscInt above = (ghosted_.start[d] + ghosted_.size[d]) - (owned_.start[d] + owned_.size[d]);
+    interior_.start[d] += below;
+    interior_.size[d] = std::max<PetscInt>(0, owned_.size[d] - below - above);
+  }
+  shell_ = difference(ghosted_, interior_);
+  written_.assign(1, ghosted_);
+}
+
+NodeBox intersection(const NodeBox& a, const NodeBox& b) {
+  NodeBox c;
+  for (int d = 0; d < 3; ++d) {
+    const PetscInt lo = std::max(a.start[d], b.start[d]);
+    const PetscInt hi = std::min(a.start[d] + a.size[d], b.start[d] + b.size[d]);
+    c.start[d] = lo;
+    c.size[d] = std::max<PetscInt>(0, hi - lo);
+  }
+  return c;
+}
+
+std::vector<NodeBox> difference(const NodeBox& outer, const NodeBox& inner) {
+  const NodeBox cut = intersection(outer, inner);
+  if (cut.empty()) return outer.empty() ? std::vector<NodeBox>{} : std::vector<NodeBox>{outer};
+  std::vector<NodeBox> pieces;
+  NodeBox rest = outer;  // shrinks to `cut` one axis at a time
+  for (int d = 0; d < 3; ++d) {
+    NodeBox below = rest, above = rest;
+    below.size[d] = cut.start[d] - rest.start[d];
+    above.start[d] = cut.start[d] + cut.size[d];
+    above.size[d] = rest.start[d] + rest.size[d] - above.start[d];
+    if (!below.empty()) pieces.push_back(below);
+    if (!above.empty()) pieces.push_back(above);
+    rest.start[d] = cut.start[d];
+    rest.size[d] = cut.size[d];
+  }
+  return pieces;
+}
+
+template <int dim>
+NodeBox Grid<dim>::reach_of(const double* x, std::size_t n) const {
+  NodeBox reach;
+  if (n == 0) {
+    reach.size = {0, 0, 0};
+    return reach;
+  }
+  // Per coordinate, the smallest and largest value, `lanes` points at a time: accumulator l
+  // always sees coordinate l % dim, and the fixed-length inner loop vectorises (written as
+  // selections of values: GCC 12 keeps std::min/max's reference form scalar, with a branch,
+  // which cost as much as the zeroing this saves).
+  constexpr int lanes = 8 * dim;
+  std::array<double, lanes> lo, hi;
+  for (int l = 0; l < lanes; ++l) lo[l] = hi[l] = x[l % dim];
+  const std::size_t values = n * dim;
+  std::size_t i = 0;
+  for (; i + lanes <= values; i += lanes)
+    for (int l = 0; l < lanes; ++l) {
+      const double v = x[i + l];
+      lo[l] = v < lo[l] ? v : lo[l];
+      hi[l] = v > hi[l] ? v : hi[l];
+    }
+  for (int l = 0; i < values; ++i, ++l) {  // i is a multiple of dim here, so value i + l is coordinate l % dim
+    lo[l % dim] = std::min(lo[l % dim], x[i]);
+    hi[l % dim] = std::max(hi[l % dim], x[i]);
+  }
+  double low[3] = {0, 0, 0}, high[3] = {0, 0, 0};
+  for (int d = 0; d < dim; ++d) low[d] = lo[d], high[d] = hi[d];
+  for (int l = dim; l < lanes; ++l) {
+    low[l % dim] = std::min(low[l % dim], lo[l]);
+    high[l % dim] = std::max(high[l % dim], hi[l]);
+  }
+  // The owner node is monotone in each coordinate, and a stencil lies within the ghost width
+  // of its owner node (grid.hpp, ghost_width).
+  const std::array<PetscInt, 3> first = owner_node(low), last = owner_node(high);
+  const PetscInt w = firn::ghost_width(spline_);
+  for (int d = 0; d < dim; ++d) {
+    reach.start[d] = first[d] - w;
+    reach.size[d] = last[d] - first[d] + 1 + 2 * w;
+  }
+  return intersection(reach, ghosted_);
+}
+
+template <int dim>
+void Grid<dim>::zero_written(double* local) {
+  for (const NodeBox& box : written_)
+    for_each_row(ghosted_, box, [&](PetscInt first, PetscInt count) {
+      std::fill_n(local + std::ptrdiff_t(first) * dof_, std::ptrdiff_t(count) * dof_, 0.0);
+    });
 }
 
 /// exchange_sums()'s graph: one leaf per ghost node (a node of ghosted() that another rank owns),
@@ -217,10 +309,22 @@ double* Grid<dim>::begin_p2g() {
     FIRN_PETSC(VecRestoreArray(global_, &global_array_));
     global_array_ = nullptr;
   }
-  FIRN_PETSC(VecZeroEntries(local_));
+  const bool everything = written_.size() == 1 && written_[0].count() == ghosted_.count();
+  if (everything) FIRN_PETSC(VecZeroEntries(local_));
   FIRN_PETSC(VecGetArray(local_, &local_array_));
+  if (!everything) zero_written(local_array_);
+  written_.assign(1, ghosted_);
   local_complete_ = false;
   return local_array_;
+}
+
+template <int dim>
+double* Grid<dim>::begin_p2g(const NodeBox& reach) {
+  double* local = begin_p2g();
+  written_ = shell_;
+  const NodeBox own = intersection(reach, interior_);
+  if (!own.empty()) written_.push_back(own);
+  return local;
 }
 
 template <int dim>
@@ -254,6 +358,7 @@ double* Grid<dim>::scatter_add() {
 
 template <int dim>
 double* Grid<dim>::owned_array() {
+  written_.assign(1, ghosted_);  // the caller may set any node
   if (one_vector_ && local_array_) std::swap(global_array_, local_array_);  // one Vec, one array
   if (!global_array_) FIRN_PETSC(VecGetArray(global_, &global_array_));
   return global_array_;
@@ -269,6 +374,7 @@ const double* Grid<dim>::gather() {
   }
   if (global_array_) FIRN_PETSC(VecRestoreArray(global_, &global_array_));
   global_array_ = nullptr;
+  written_.assign(1, ghosted_);  // the exchange fills every ghost node
   FIRN_PETSC(DMGlobalToLocalBegin(da_, global_, INSERT_VALUES, local_));
   FIRN_PETSC(DMGlobalToLocalEnd(da_, global_, INSERT_VALUES, local_));
   if (counters_) counters_->halo_g2p += g2p_traffic_;

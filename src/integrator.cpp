@@ -20,12 +20,13 @@ class ExplicitIntegrator final : public Integrator<dim> {
     static const PetscLogEvent boundary_event = register_log_event("FirnBoundaries");
     {
       LogScope scope(p2g_event);
-      double* local = grid.begin_p2g();
+      // Only the nodes the particles reach are zeroed, updated and bounded (Grid::written()).
+      double* local = grid.begin_p2g(grid.reach_of(in.particles.x.data(), in.particles.size()));
       p2g_explicit<dim>(in.particles, in.materials, in.transfer, in.dt, grid, local);
     }
     // Both halo exchanges at once (Grid::exchange_sums): then every node of the ghosted box
-    // holds its whole sums, and the update and the boundaries run on all of them, so G2P reads
-    // the same array with no second exchange.
+    // holds its whole sums, and the update and the boundaries run on all of them that can have
+    // mass (Grid::written()), so G2P reads the same array with no second exchange.
     double* nodes;
     {
       LogScope scope(scatter_event);
@@ -34,12 +35,16 @@ class ExplicitIntegrator final : public Integrator<dim> {
     const NodeBox& box = grid.ghosted();
     {
       LogScope scope(update_event);
-      explicit_grid_update<dim>(grid, in.dt, in.gravity, in.damping, in.transfer.scheme == Transfer::flip, nodes,
-                                box.count());
+      const bool flip = in.transfer.scheme == Transfer::flip;
+      for (const NodeBox& region : grid.written())
+        for_each_row(box, region, [&](PetscInt first, PetscInt count) {
+          explicit_grid_update<dim>(grid, in.dt, in.gravity, in.damping, flip, nodes + std::ptrdiff_t(first) * grid.dof(),
+                                    count);
+        });
     }
     {
       LogScope scope(boundary_event);
-      in.boundaries.apply(grid, box, nodes, in.time);  // moving colliders where they are at the step's start
+      in.boundaries.apply(grid, box, grid.written(), nodes, in.time);  // moving colliders where they are at the step's start
     }
     return in.dt;
   }

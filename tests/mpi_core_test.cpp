@@ -559,3 +559,69 @@ TEST(OpenFaces, NoContactOnAnOpenFace) {
     EXPECT_EQ(test::allsum(ceiling), 2 * row);
   }
 }
+
+// Grid::difference: the pieces tile the outer box's nodes outside the inner one, each once.
+TEST(GridRegions, DifferenceTilesTheRestOfTheBox) {
+  const NodeBox outer{{2, 3, 0}, {7, 5, 4}};
+  const std::vector<NodeBox> inners = {
+      {{4, 4, 1}, {2, 2, 2}},     // inside
+      {{0, 5, 2}, {5, 9, 9}},     // across three faces
+      {{20, 3, 0}, {2, 2, 2}},    // outside
+      {{4, 4, 1}, {0, 2, 2}},     // empty
+      {{0, 0, 0}, {20, 20, 20}},  // around
+  };
+  for (const NodeBox& inner : inners) {
+    const std::vector<NodeBox> pieces = difference(outer, inner);
+    PetscInt covered = 0;
+    for (std::size_t a = 0; a < pieces.size(); ++a) {
+      EXPECT_FALSE(pieces[a].empty());
+      EXPECT_EQ(intersection(pieces[a], outer).count(), pieces[a].count());  // within outer
+      EXPECT_TRUE(intersection(pieces[a], inner).empty());
+      for (std::size_t b = a + 1; b < pieces.size(); ++b) EXPECT_TRUE(intersection(pieces[a], pieces[b]).empty());
+      covered += pieces[a].count();
+    }
+    const PetscInt cut = inner.empty() ? 0 : intersection(outer, inner).count();
+    EXPECT_EQ(covered, outer.count() - cut) << "inner starts at " << inner.start[0];
+  }
+}
+
+// The explicit step zeroes, updates and bounds only Grid::written() (the nodes the particles
+// reach, and the exchange's shell): after each step no node outside it may hold a value, or
+// the next P2G would add to it. Checked on 1-4 ranks, where the exchange writes ghosts and
+// owned nodes the particles of this rank do not reach.
+template <int dim>
+void expect_written_holds_every_value(const char* toml) {
+  Simulation<dim> sim(PETSC_COMM_WORLD, test::scene_from(toml));
+  auto& grid = sim.grid();
+  const NodeBox& ghosted = grid.ghosted();
+  const PetscInt w = ghost_width(grid.spline());
+  PetscInt reached = 0;
+  for (int s = 0; s < 12; ++s) {
+    sim.step(sim.stable_dt());
+    const auto& P = sim.particles();
+    const NodeBox reach = grid.reach_of(P.x.data(), P.size());
+    for (std::size_t p = 0; p < P.size(); ++p) {  // every stencil inside the reach
+      const auto owner = grid.owner_node(&P.x[dim * p]);
+      for (const int side : {-1, 1}) {
+        std::array<PetscInt, 3> corner = owner;
+        for (int d = 0; d < dim; ++d) corner[d] += side * w;
+        ASSERT_TRUE(reach.contains(corner)) << "particle " << P.id[p] << " step " << s;
+      }
+    }
+    reached += reach.count();
+    const std::vector<NodeBox> written = grid.written();
+    for (std::size_t a = 0; a < written.size(); ++a)
+      for (std::size_t b = a + 1; b < written.size(); ++b) EXPECT_TRUE(intersection(written[a], written[b]).empty());
+    // The step's written() zeroed: nothing may be left.
+    const double* local = grid.begin_p2g(reach);
+    PetscInt left = 0;
+    for (PetscInt k = 0; k < ghosted.count() * grid.dof(); ++k) left += local[k] != 0.0;
+    EXPECT_EQ(left, 0) << "values outside Grid::written() after step " << s;
+    grid.gather();
+    grid.end_g2p();
+  }
+  // The bodies fill part of the domain, so the reach is smaller than the grid.
+  EXPECT_LT(test::allsum(double(reached)), 12 * test::allsum(double(ghosted.count())));
+}
+TEST(GridRegions, WrittenHoldsEveryValue2D) { expect_written_holds_every_value<2>(moving_2d); }
+TEST(GridRegions, WrittenHoldsEveryValue3D) { expect_written_holds_every_value<3>(moving_3d); }

@@ -164,17 +164,27 @@ class Boundaries {
   /// Apply every wall, then every collider (at time `time`), to the owned nodes with mass
   /// (`owned` as after the grid update): a node with phi <= 0 gets
   /// v = collide(v, n, type, friction, obstacle velocity).
-  void apply(const Grid<dim>& grid, double* owned, double time = 0.0) const { apply(grid, grid.owned(), owned, time); }
-  /// The same on the nodes of `box` (the array's layout): the explicit step passes the ghosted
-  /// box after Grid::exchange_sums(), every copy of a node treated alike.
-  void apply(const Grid<dim>& grid, const NodeBox& box, double* nodes, double time) const;
+  void apply(const Grid<dim>& grid, double* owned, double time = 0.0) const {
+    apply(grid, grid.owned(), {grid.owned()}, owned, time);
+  }
+  /// The same on the nodes of the disjoint boxes `regions` of an array laid out as `box`: the
+  /// explicit step passes the ghosted box after Grid::exchange_sums() and Grid::written(), every
+  /// copy of a node treated alike (the nodes outside written() have no mass).
+  void apply(const Grid<dim>& grid, const NodeBox& box, const std::vector<NodeBox>& regions, double* nodes,
+             double time) const;
 
   /// What apply() does, as a visit: f(k, normal, type, friction, obstacle velocity) for every
   /// contact of a node k of `box` (index into it: grid.owned() for the owned array) with mass
   /// (slot 0 of `nodes` > 0), walls first, then colliders, in the order apply() applies them.
   /// The implicit update builds its velocity constraints from the same contacts.
   template <class F>
-  void for_each_contact(const Grid<dim>& grid, const NodeBox& box, const double* nodes, double time, F&& f) const;
+  void for_each_contact(const Grid<dim>& grid, const NodeBox& box, const double* nodes, double time, F&& f) const {
+    for_each_contact(grid, box, box, nodes, time, f);
+  }
+  /// The same for the nodes of `region` only (a box within `box`).
+  template <class F>
+  void for_each_contact(const Grid<dim>& grid, const NodeBox& box, const NodeBox& region, const double* nodes,
+                        double time, F&& f) const;
 
  private:
   struct Wall {
@@ -189,14 +199,14 @@ class Boundaries {
 
 template <int dim>
 template <class F>
-void Boundaries<dim>::for_each_contact(const Grid<dim>& grid, const NodeBox& box, const double* nodes, double time,
-                                       F&& f) const {
+void Boundaries<dim>::for_each_contact(const Grid<dim>& grid, const NodeBox& box, const NodeBox& region,
+                                       const double* nodes, double time, F&& f) const {
   const int dof = grid.dof();
   const Vec<dim> still = Vec<dim>::Zero();
   for (const Wall& w : walls_) {
-    // The part of the wall's slab in the box.
-    std::array<PetscInt, 3> lo = box.start, hi;
-    for (int d = 0; d < 3; ++d) hi[d] = box.start[d] + box.size[d];
+    // The part of the wall's slab in the region.
+    std::array<PetscInt, 3> lo = region.start, hi;
+    for (int d = 0; d < 3; ++d) hi[d] = region.start[d] + region.size[d];
     lo[w.axis] = std::max(lo[w.axis], w.first);
     hi[w.axis] = std::min(hi[w.axis], w.last + 1);
     for (PetscInt k = lo[2]; k < hi[2]; ++k)
@@ -208,13 +218,13 @@ void Boundaries<dim>::for_each_contact(const Grid<dim>& grid, const NodeBox& box
         }
   }
 
-  // Colliders: every node of the box with mass (for a bounded collider, only those in its bounding
+  // Colliders: every node of the region with mass (for a bounded collider, only those in its bounding
   // box, one node of margin) whose signed distance is <= 0.
   const double dx = grid.dx();
   const Vec<dim>& origin = grid.origin();
   for (const ColliderSpec& c : colliders_) {
-    std::array<PetscInt, 3> lo = box.start, hi;
-    for (int d = 0; d < 3; ++d) hi[d] = box.start[d] + box.size[d];
+    std::array<PetscInt, 3> lo = region.start, hi;
+    for (int d = 0; d < 3; ++d) hi[d] = region.start[d] + region.size[d];
     std::array<double, 3> blo, bhi;
     if (collider_bounds(c, dim, time, blo, bhi)) {
       bool empty = false;

@@ -31,7 +31,24 @@ struct NodeBox {
       if (n[d] < start[d] || n[d] >= start[d] + size[d]) return false;
     return true;
   }
+  bool empty() const { return size[0] <= 0 || size[1] <= 0 || size[2] <= 0; }
 };
+
+/// The nodes in both boxes (an empty box if none).
+NodeBox intersection(const NodeBox& a, const NodeBox& b);
+/// The nodes of `outer` outside `inner`, as at most 6 disjoint boxes (slabs peeled off axis by
+/// axis). `inner` may reach beyond `outer` or be empty.
+std::vector<NodeBox> difference(const NodeBox& outer, const NodeBox& inner);
+
+/// f(first, n) for every x-row of `box` (nodes first .. first + n - 1 of the array laid out as
+/// `layout`, which contains `box`): the rows are contiguous, so f can be a plain loop.
+template <class F>
+void for_each_row(const NodeBox& layout, const NodeBox& box, F&& f) {
+  if (box.empty()) return;
+  for (PetscInt k = box.start[2]; k < box.start[2] + box.size[2]; ++k)
+    for (PetscInt j = box.start[1]; j < box.start[1] + box.size[1]; ++j)
+      f(layout.index(box.start[0], j, k), box.size[0]);
+}
 
 /// The ghost layer (and padding) a spline needs, in nodes: its ghost_width (math.hpp), so that
 /// the stencil of every particle a rank owns (owner node = base + 1) lies in its ghosted box:
@@ -80,8 +97,25 @@ class Grid {
   const NodeBox& ghosted() const { return ghosted_; }
 
   // The step's two halo exchanges, and the arrays in between.
-  /// Zero the ghosted local vector and expose it for P2G (accumulate with +=).
+  /// Zero the ghosted local vector and expose it for P2G (accumulate with +=). Every node may be
+  /// written until the next begin_p2g(), which zeroes them all (written() is ghosted()).
   double* begin_p2g();
+  /// The same for a P2G that writes only the nodes of `reach` (reach_of() its particles), when
+  /// until the next begin_p2g only exchange_sums() and updates of written()'s nodes follow (the
+  /// explicit step). The next begin_p2g then zeroes written() only: a body in part of the domain
+  /// costs the zeroing, the update and the boundaries of its own nodes, not of the whole grid
+  /// (measured: bench/README.md). owned_array() and a gather() with an exchange widen written()
+  /// back to every node.
+  double* begin_p2g(const NodeBox& reach);
+  /// Disjoint boxes holding every node that may be non-zero since the last begin_p2g: `reach`
+  /// within interior(), and the exchange's shell (every node of ghosted() outside interior()).
+  const std::vector<NodeBox>& written() const { return written_; }
+  /// The nodes of the stencils of n particles at x (dim coordinates each): the box of their
+  /// owner nodes widened by the spline's ghost width, clipped to ghosted(). Empty if n = 0.
+  NodeBox reach_of(const double* x, std::size_t n) const;
+  /// The owned nodes that no exchange writes: owned() without the ghost-width layer along each
+  /// face that has a neighbouring rank. On one rank, ghosted() itself.
+  const NodeBox& interior() const { return interior_; }
   /// Sum ghost contributions into their owners (DMLocalToGlobal, ADD_VALUES); returns the
   /// owned array (dof per owned node) for the grid update and boundary conditions.
   double* scatter_add();
@@ -157,6 +191,9 @@ class Grid {
   double* local_array_ = nullptr;
   double* global_array_ = nullptr;
   bool local_complete_ = false;  // exchange_sums() ran since begin_p2g(): no gather() exchange
+  std::vector<NodeBox> written_;  // see written(); ghosted_ alone until a begin_p2g(reach)
+  std::vector<NodeBox> shell_;    // difference(ghosted_, interior_)
+  void zero_written(double* local);
   PetscSF ghost_sf_ = nullptr;   // leaves: this rank's ghost nodes; roots: their owners' local nodes
   MPI_Datatype node_type_ = MPI_DATATYPE_NULL;  // one node: dof doubles
   double dx_, inv_dx_;
@@ -165,7 +202,7 @@ class Grid {
   int pad_, dof_;
   std::array<PetscInt, 3> nodes_{1, 1, 1};
   std::array<PetscInt, 3> procs_{1, 1, 1};
-  NodeBox owned_, ghosted_;
+  NodeBox owned_, ghosted_, interior_;
   Ranges ranges_;
   std::array<std::vector<int>, 3> node_to_proc_;  // per axis: node index -> process coordinate
   std::vector<int> neighbours_;
