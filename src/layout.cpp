@@ -30,30 +30,43 @@ void move_to_owners(Particles<dim>& particles, const Grid<dim>& grid, MigrationT
   to_anyone.migrate(particles, leavers);
 }
 
-template <int dim>
-void sort_particles(Particles<dim>& particles, const Grid<dim>& grid, std::size_t materials) {
-  static const PetscLogEvent event = register_log_event("FirnSort");
-  LogScope scope(event);
+namespace {
+
+template <int dim, class Kernel>
+void sort_particles_with(Particles<dim>& particles, const Grid<dim>& grid, std::size_t materials) {
   const std::size_t n = particles.size();
   const NodeBox& own = grid.owned();
   const std::size_t nodes = std::size_t(own.count()) + 1;  // + 1: a particle not (yet) owned here
   // The key is computed twice rather than stored: 4 bytes per particle less at the peak.
   auto key = [&](std::size_t p) {
-    const auto node = grid.owner_node(&particles.x[dim * p]);
+    const auto node = grid.template owner_node<Kernel>(&particles.x[dim * p]);
     const std::size_t local = own.contains(node) ? own.index(node[0], node[1], node[2]) : nodes - 1;
     return particles.material[p] * nodes + local;
   };
+  // Often nothing moved far enough to reorder (a body moving as one keeps its order): one pass
+  // that stops at the first particle out of order is then the whole sort.
+  bool sorted = true;
+  for (std::size_t p = 1, last = n > 0 ? key(0) : 0; p < n && sorted; ++p) {
+    const std::size_t k = key(p);
+    sorted = k >= last;
+    last = k;
+  }
+  if (sorted) return;
   std::vector<std::uint32_t> start(materials * nodes + 1, 0);
   for (std::size_t p = 0; p < n; ++p) ++start[key(p) + 1];
   for (std::size_t k = 1; k < start.size(); ++k) start[k] += start[k - 1];
   std::vector<std::uint32_t> perm(n);
-  bool identity = true;
-  for (std::size_t p = 0; p < n; ++p) {
-    const std::uint32_t q = start[key(p)]++;
-    perm[q] = std::uint32_t(p);
-    identity = identity && q == p;
-  }
-  if (!identity) particles.permute(perm);  // often nothing moved far enough to reorder
+  for (std::size_t p = 0; p < n; ++p) perm[start[key(p)]++] = std::uint32_t(p);
+  particles.permute(perm);
+}
+
+}  // namespace
+
+template <int dim>
+void sort_particles(Particles<dim>& particles, const Grid<dim>& grid, std::size_t materials) {
+  static const PetscLogEvent event = register_log_event("FirnSort");
+  LogScope scope(event);
+  with_spline(grid.spline(), [&](auto kernel) { sort_particles_with<dim, decltype(kernel)>(particles, grid, materials); });
 }
 
 template void move_to_owners<2>(Particles<2>&, const Grid<2>&, MigrationTraffic*);

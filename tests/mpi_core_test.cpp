@@ -8,6 +8,7 @@
 #include <cmath>
 #include <set>
 
+#include "firn/layout.hpp"
 #include "firn/transfer.hpp"
 #include "test_support.hpp"
 
@@ -625,3 +626,41 @@ void expect_written_holds_every_value(const char* toml) {
 }
 TEST(GridRegions, WrittenHoldsEveryValue2D) { expect_written_holds_every_value<2>(moving_2d); }
 TEST(GridRegions, WrittenHoldsEveryValue3D) { expect_written_holds_every_value<3>(moving_3d); }
+
+// sort_particles: by material, then owner node (as a local index), stably; the ids survive.
+// A sorted set comes out unchanged (the pass that finds it sorted is the whole sort), a
+// reversed one sorted again.
+template <int dim>
+void expect_sorted_by_material_and_node(const char* toml) {
+  Simulation<dim> sim(PETSC_COMM_WORLD, test::scene_from(toml));
+  for (int s = 0; s < 5; ++s) sim.step(sim.stable_dt());
+  Particles<dim>& P = sim.particles();
+  const Grid<dim>& grid = sim.grid();
+  const std::size_t materials = sim.materials().size();
+  auto keys = [&] {
+    std::vector<std::size_t> k(P.size());
+    for (std::size_t p = 0; p < P.size(); ++p) {
+      const auto node = grid.owner_node(&P.x[dim * p]);
+      EXPECT_TRUE(grid.owned().contains(node));
+      k[p] = P.material[p] * std::size_t(grid.owned().count()) + grid.owned().index(node[0], node[1], node[2]);
+    }
+    return k;
+  };
+  const std::multiset<std::uint64_t> ids(P.id.begin(), P.id.end());
+  sort_particles(P, grid, materials);
+  const std::vector<std::uint64_t> order(P.id.begin(), P.id.end());
+  std::vector<std::size_t> k = keys();
+  EXPECT_TRUE(std::is_sorted(k.begin(), k.end()));
+  sort_particles(P, grid, materials);
+  EXPECT_EQ(std::vector<std::uint64_t>(P.id.begin(), P.id.end()), order);  // already sorted: unchanged
+  std::vector<std::uint32_t> reversed(P.size());
+  for (std::size_t p = 0; p < P.size(); ++p) reversed[p] = std::uint32_t(P.size() - 1 - p);
+  P.permute(reversed);
+  sort_particles(P, grid, materials);
+  k = keys();
+  EXPECT_TRUE(std::is_sorted(k.begin(), k.end()));
+  EXPECT_EQ(std::multiset<std::uint64_t>(P.id.begin(), P.id.end()), ids);
+  EXPECT_GT(test::allsum(double(P.size())), 100.0);
+}
+TEST(Sort, ByMaterialAndOwnerNode2D) { expect_sorted_by_material_and_node<2>(moving_2d); }
+TEST(Sort, ByMaterialAndOwnerNode3D) { expect_sorted_by_material_and_node<3>(moving_3d); }
