@@ -67,6 +67,8 @@ FIRN1_TARGET = {"neohookean": (2.5, "aim 3.0"), "snow": (1.0, "snow vs refmpm's 
                 "snow_compaction": (1.0, "clamping snow vs refmpm's Neo-Hookean"),
                 "sand_compaction": (1.0, "yielding sand vs refmpm's Neo-Hookean")}
 
+NEOHOOKEAN_AIM = 3.0  # firn-1 / refmpm on the Neo-Hookean cube
+
 TARGETS = {
     "firn1_over_refmpm": (">=", 2.5, "aim 3.0"),
     "firn2_over_firn1": (">=", 1.9, ""),
@@ -482,7 +484,7 @@ def main():
         log("%-34s %14.3f  [%.3f .. %.3f]" % (label, med(rows, "seconds"), lo, hi))
     t1, aim1 = FIRN1_TARGET[args.model]
     log("%-34s %14.3f  target >= %g (%s): %s%s" % ("ratio firn-1 / refmpm", r1, t1, aim1, verdict("firn1_over_refmpm", r1),
-                                                 " (aim reached)" if args.model == "neohookean" and r1 >= 2.0 else ""))
+                                                 " (aim reached)" if args.model == "neohookean" and r1 >= NEOHOOKEAN_AIM else ""))
     nh_cost = nan
     if fnh and f1:
         # Cost per particle-step of this model over Firn's Neo-Hookean one: best of N of each
