@@ -339,7 +339,15 @@ struct DruckerPrager {
     const double tr_trial = E.trace(), tr = tr_trial + vc;  // the corrected trial strain's trace
     Mat<dim> dev = E;
     dev.diagonal().array() -= tr_trial / dim;
-    const Return r = return_mapping(tr, dev.norm(), accumulated_strain(plastic), dt);
+    // |dev| from E's entries in registers: dev.norm() read dev back from the stack as packed
+    // loads just after its diagonal was stored, and stalled there (a third of this function).
+    double hat2 = 0;
+    for (int j = 0; j < dim; ++j)
+      for (int i = 0; i < dim; ++i) {
+        const double d = i == j ? E(i, i) - tr_trial / dim : E(i, j);
+        hat2 += d * d;
+      }
+    const Return r = return_mapping(tr, std::sqrt(hat2), accumulated_strain(plastic), dt);
     Mat<dim> Fn;
     switch (r.kind) {
       case Return::inside:
