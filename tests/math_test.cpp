@@ -24,6 +24,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <random>
 #include <string>
 #include <vector>
@@ -669,6 +670,22 @@ TEST(LogSpdModerate, MatchesSvd3D) {
   std::printf("  log_spd_moderate vs the SVD: worst %.1f eps of the strain\n", worst);
 }
 
+// A batch's results do not depend on the neighbours in the batch: the same inputs shifted by 5
+// (so each sits in another lane, beside others) give bitwise the same outputs and the same
+// declines. run(inputs, outputs, ok) runs the batches over all of them.
+template <class Run>
+void expect_independent_of_neighbours(const std::vector<Mat<3>>& all, const std::vector<Mat<3>>& out,
+                                      const std::vector<char>& ok, Run run) {
+  std::vector<Mat<3>> shifted(all.begin() + 5, all.end()), out2;
+  shifted.insert(shifted.end(), all.begin(), all.begin() + 5);
+  std::vector<char> ok2;
+  run(shifted, out2, ok2);
+  for (std::size_t i = 0; i < shifted.size(); ++i) {
+    const std::size_t j = (i + 5) % all.size();
+    EXPECT_TRUE(ok2[i] == ok[j] && out2[i] == out[j]) << "input =\n" << shifted[i];
+  }
+}
+
 // hencky_batch (sand's strain, 8 at once) is log_spd_moderate(F F^T, 0.5) lane by lane: the same
 // strains to 4 eps (vector code may fuse other multiply-adds), the same lanes declined (det <= 0,
 // log strains beyond the series' limit: E left untouched), and a matrix's result bitwise the
@@ -718,14 +735,7 @@ TEST(HenckyBatch, MatchesLogSpdModerate3D) {
   }
   EXPECT_GT(taken, 2500);
   EXPECT_GT(declined, 200);
-  std::vector<Mat<3>> shifted(all.begin() + 5, all.end()), E2;
-  shifted.insert(shifted.end(), all.begin(), all.begin() + 5);
-  std::vector<char> ok2;
-  run(shifted, E2, ok2);
-  for (std::size_t i = 0; i < shifted.size(); ++i) {
-    const std::size_t j = (i + 5) % all.size();
-    EXPECT_TRUE(ok2[i] == ok[j] && E2[i] == E[j]) << "F =\n" << shifted[i];
-  }
+  expect_independent_of_neighbours(all, E, ok, run);
   std::printf("  hencky_batch vs log_spd_moderate: worst %.1f eps\n", worst);
 }
 
@@ -763,6 +773,61 @@ TEST(ExpSymmetricSmall, MatchesEigenSolver3D) {
   ASSERT_TRUE(firn::exp_symmetric_small(Mat<3>::Zero(), X));
   EXPECT_TRUE(X == Mat<3>::Identity());
   std::printf("  exp_symmetric_small vs the eigensolver: worst %.1f eps\n", worst);
+}
+
+// exp_symmetric_small_batch (sand's returns to the cone, 8 at once) is exp_symmetric_small lane
+// by lane: the same exponentials to 4 eps (vector code may fuse other multiply-adds), the same
+// lanes declined (|A|_F > 1: X left untouched), and a matrix's result bitwise the same whatever
+// its neighbours (norms of 1e-6 to 1.2 side by side, so the lanes take 2 to 18 terms).
+TEST(ExpSymmetricSmallBatch, MatchesScalar3D) {
+  std::mt19937 rng(41);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::vector<Mat<3>> all;
+  for (int i = 0; i < 4000; ++i) {
+    Mat<3> A;
+    for (int r = 0; r < 3; ++r)
+      for (int c = r; c < 3; ++c) A(r, c) = A(c, r) = 2 * u(rng) - 1;
+    const double target = i % 3 == 0 ? 1e-6 * u(rng) : (i % 3 == 1 ? 0.05 * u(rng) : 1.2 * u(rng));
+    all.push_back(A * (target / A.norm()));
+  }
+  auto run = [](const std::vector<Mat<3>>& As, std::vector<Mat<3>>& X, std::vector<char>& ok) {
+    X.assign(As.size(), Mat<3>::Constant(7.0));
+    ok.assign(As.size(), 0);
+    for (std::size_t i = 0; i < As.size(); i += firn::kSvdBatch) {
+      alignas(64) double e[6][firn::kSvdBatch];
+      for (int l = 0; l < firn::kSvdBatch; ++l) {
+        const Mat<3>& A = As[i + l];
+        e[0][l] = A(0, 0), e[1][l] = A(1, 1), e[2][l] = A(2, 2), e[3][l] = A(0, 1), e[4][l] = A(0, 2), e[5][l] = A(1, 2);
+      }
+      firn::Sym3Lanes a;
+      std::memcpy(&a, e, sizeof e);
+      bool k[firn::kSvdBatch];
+      firn::exp_symmetric_small_batch(a, &X[i], k);
+      for (int l = 0; l < firn::kSvdBatch; ++l) ok[i + l] = k[l];
+    }
+  };
+  std::vector<Mat<3>> X;
+  std::vector<char> ok;
+  run(all, X, ok);
+  int taken = 0, declined = 0;
+  double worst = 0;
+  for (std::size_t i = 0; i < all.size(); ++i) {
+    Mat<3> ref;
+    ASSERT_EQ(bool(ok[i]), firn::exp_symmetric_small(all[i], ref)) << "A =\n" << all[i];
+    if (!ok[i]) {
+      EXPECT_TRUE(X[i] == Mat<3>::Constant(7.0));
+      ++declined;
+      continue;
+    }
+    ++taken;
+    worst = std::max(worst, (X[i] - ref).norm() / ref.norm() / kEps);
+    EXPECT_LT((X[i] - ref).norm(), 4 * kEps * ref.norm()) << "A =\n" << all[i];
+    EXPECT_TRUE(X[i] == X[i].transpose());
+  }
+  EXPECT_GT(taken, 3500);
+  EXPECT_GT(declined, 100);
+  expect_independent_of_neighbours(all, X, ok, run);
+  std::printf("  exp_symmetric_small_batch vs exp_symmetric_small: worst %.1f eps\n", worst);
 }
 
 // The batched test (3-D; the fast G2P's), for one F: F in lane l % kSvdBatch, its neighbours

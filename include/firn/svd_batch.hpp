@@ -275,6 +275,40 @@ inline void hencky_batch(const Mat<3>* F, const double* det, Mat<3>* E, bool* ok
   }
 }
 
+/// X[l] = exp_symmetric_small(A of lane l) for the kSvdBatch symmetric matrices of the lanes
+/// of `a`: the scalar function's Horner steps on the lanes, each lane with its own number of
+/// terms (counted as the scalar loop counts them; its steps start when its count says). ok[l]
+/// false, X[l] untouched, where the scalar function declines (|A|_F > 1). Sand's returns to the
+/// cone, 8 at a time: alone each is a chain of dependent products.
+inline void exp_symmetric_small_batch(const Sym3Lanes& a, Mat<3>* X, bool* ok) {
+  const LaneDoubles a2 = a.squared_norm();
+  const LaneMask valid = a2 <= 1;
+  const LaneDoubles an = lane_sqrt(a2), one = lanes_of(1.0), zero = lanes_of(0.0);
+  LaneDoubles n = one, t = an;
+  LaneMask counting = valid;
+  for (int k = 1; k < 24 && any(counting); ++k) {  // the scalar loop's n = k on entry
+    counting = counting & (t >= 0x1p-53);
+    n += select(counting, one, zero);
+    t = select(counting, t * (an / double(k + 2)), t);
+  }
+  int n_max = 1;
+  for (int l = 0; l < kSvdBatch; ++l)
+    if (valid[l]) n_max = std::max(n_max, int(n[l]));
+  Sym3Lanes S{one, one, one, zero, zero, zero};
+  for (int k = n_max; k >= 1; --k) {
+    const LaneMask step = zero + k <= n;  // this lane's k = n .. 1
+    Sym3Lanes T = S.times_commuting(a);
+    const double r = 1.0 / k;
+    T = {T.xx * r + 1, T.yy * r + 1, T.zz * r + 1, T.xy * r, T.xz * r, T.yz * r};
+    S = {select(step, T.xx, S.xx), select(step, T.yy, S.yy), select(step, T.zz, S.zz),
+         select(step, T.xy, S.xy), select(step, T.xz, S.xz), select(step, T.yz, S.yz)};
+  }
+  for (int l = 0; l < kSvdBatch; ++l) {
+    ok[l] = valid[l] != 0;
+    if (ok[l]) X[l] << S.xx[l], S.xy[l], S.xz[l], S.xy[l], S.yy[l], S.yz[l], S.xz[l], S.yz[l], S.zz[l];
+  }
+}
+
 /// R[l] = polar_rotation<3>(F[l], det[l]) for l < kSvdBatch: detail::polar_newton_schulz on the
 /// lanes, each lane the scalar iteration's own steps (a lane that has taken its last step keeps
 /// its value while the others go on). Lanes outside the iteration's region (det <= 0,

@@ -314,17 +314,56 @@ struct DruckerPrager {
     return spatial_hencky(F, det, E) && project_on_strain(F, det, E, plastic, gain, dt);
   }
 
-  /// project() of kSvdBatch trial F at once (3-D: the strains by hencky_batch, then the return
-  /// mapping particle by particle), the same per particle to round-off; s[l] points to F[l]'s
-  /// state (its v_c in s[l][1] when the volume correction is on). The fast G2P defers its sand
-  /// particles to it, a batch at a time, and checks their health on the trial F (finite, J > 0:
-  /// the mapping keeps both).
+  /// project() of kSvdBatch trial F at once (3-D), the same per particle to round-off; s[l]
+  /// points to F[l]'s state (its v_c in s[l][1] when the volume correction is on). The fast G2P
+  /// defers its sand particles to it, a batch at a time, and checks their health on the trial F
+  /// (finite, J > 0: the mapping keeps both). project_on_strain's steps, on the lanes where they
+  /// are chains of dependent operations (alone, each particle waited on its own: the strains by
+  /// hencky_batch, the traces and the deviators' norms, the exponentials of the returns to the
+  /// cone by exp_symmetric_small_batch), lane by lane where they branch (return_mapping,
+  /// apply_return). Each lane does the scalar steps of its own particle, so no lane depends on
+  /// the others (nor on how a rank's particles are batched).
   void project_batch(Mat<dim>* F, double* const* s, double dt) const {
+    static_assert(dim == 3, "project_batch: 3-D");
     const HenckyBatch h(F);
+    alignas(64) double entries[3][3][kSvdBatch], traces[kSvdBatch], corrections[kSvdBatch];
+    for (int l = 0; l < kSvdBatch; ++l) {
+      for (int j = 0; j < 3; ++j)
+        for (int i = 0; i < 3; ++i) entries[j][i][l] = h.ok[l] ? h.E[l](i, j) : 0.0;
+      traces[l] = h.ok[l] ? h.E[l].trace() : 0.0;  // (Eigen's order of the sum, as project_on_strain)
+      corrections[l] = volume_correction && h.ok[l] ? s[l][1] : 0.0;
+    }
+    LaneDoubles E[3][3], tr_trial, vc;  // E[j][i]: entry (i, j)
+    std::memcpy(E, entries, sizeof E);
+    std::memcpy(&tr_trial, traces, sizeof tr_trial);
+    std::memcpy(&vc, corrections, sizeof vc);
+    const LaneDoubles third = tr_trial / dim;
+    LaneDoubles dev[3][3], hat2 = lanes_of(0.0);
+    for (int j = 0; j < 3; ++j)
+      for (int i = 0; i < 3; ++i) {
+        dev[j][i] = i == j ? E[i][i] - third : E[j][i];
+        hat2 += dev[j][i] * dev[j][i];
+      }
+    const LaneDoubles hat = lane_sqrt(hat2);
+    Return r[kSvdBatch];
+    alignas(64) double scales[kSvdBatch];
+    for (int l = 0; l < kSvdBatch; ++l) {
+      if (h.ok[l]) r[l] = return_mapping(tr_trial[l] + vc[l], hat[l], accumulated_strain(s[l][0]), dt);
+      scales[l] = h.ok[l] && r[l].kind == Return::radial ? r[l].scale : 0.0;
+    }
+    LaneDoubles scale;
+    std::memcpy(&scale, scales, sizeof scale);
+    const LaneDoubles m = -scale;  // exp(-scale dev): the identity where scale = 0
+    const Sym3Lanes A{m * dev[0][0], m * dev[1][1], m * dev[2][2], m * dev[1][0], m * dev[2][0], m * dev[2][1]};
+    Mat<dim> X[kSvdBatch];
+    bool exp_ok[kSvdBatch];
+    exp_symmetric_small_batch(A, X, exp_ok);
     for (int l = 0; l < kSvdBatch; ++l) {
       double no_gain = 0;
       double& gain = volume_correction ? s[l][1] : no_gain;
-      if (!(h.ok[l] && project_on_strain(F[l], h.det[l], h.E[l], s[l][0], gain, dt)))
+      if (h.ok[l] && (r[l].kind != Return::radial || exp_ok[l]))
+        apply_return(F[l], h.det[l], h.E[l], r[l], X[l], vc[l], tr_trial[l], s[l][0], gain);
+      else
         project_principal(F[l], s[l][0], gain, dt);
     }
   }
@@ -348,19 +387,28 @@ struct DruckerPrager {
         hat2 += d * d;
       }
     const Return r = return_mapping(tr, std::sqrt(hat2), accumulated_strain(plastic), dt);
+    Mat<dim> X;
+    if (r.kind == Return::radial && !exp_symmetric_small(-r.scale * dev, X)) return false;
+    apply_return(F, det, E, r, X, vc, tr_trial, plastic, gain);
+    return true;
+  }
+
+  /// F <- the mapped F, given the decision r on the strain E of F (det = det F), X = exp(-scale
+  /// dev E) when r is radial, v_c and tr E: e^(v_c/d) F inside, e^(v_c/d) X F on the cone,
+  /// e^(e_tip) R at the tip; q and v_c updated. Out of line: one copy for project_on_strain and
+  /// project_batch.
+  [[gnu::noinline]] void apply_return(Mat<dim>& F, double det, Mat<dim> E, const Return& r, const Mat<dim>& X, double vc,
+                                      double tr_trial, double& plastic, double& gain) const {
     Mat<dim> Fn;
     switch (r.kind) {
       case Return::inside:
-        if (vc == 0) return true;
+        if (vc == 0) return;
         Fn = std::exp(vc / dim) * F;  // only the volume given back
         break;
-      case Return::radial: {
-        Mat<dim> X;
-        if (!exp_symmetric_small(-r.scale * dev, X)) return false;
+      case Return::radial:
         Fn = X * F;
         if (vc != 0) Fn *= std::exp(vc / dim);  // (without a volume to give back: no exp call)
         break;
-      }
       case Return::tip:
         Fn = std::exp(r.e_tip) * polar_rotation<dim>(F, det);
         E.diagonal().array() += vc / dim - r.e_tip;  // eps - e_tip 1
@@ -369,7 +417,6 @@ struct DruckerPrager {
     F = Fn;
     plastic += r.kind == Return::tip ? E.norm() : r.dq;
     finish_gain(gain, r, tr_trial, vc);
-    return true;
   }
 
   void project_principal(Mat<dim>& F, double& plastic, double& gain, double dt) const {
