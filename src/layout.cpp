@@ -37,7 +37,8 @@ void sort_particles_with(Particles<dim>& particles, const Grid<dim>& grid, std::
   const std::size_t n = particles.size();
   const NodeBox& own = grid.owned();
   const std::size_t nodes = std::size_t(own.count()) + 1;  // + 1: a particle not (yet) owned here
-  // The key is computed twice rather than stored: 4 bytes per particle less at the peak.
+  // The key is computed again in each pass rather than stored: 4 bytes per particle less at the
+  // peak.
   auto key = [&](std::size_t p) {
     const auto node = grid.template owner_node<Kernel>(&particles.x[dim * p]);
     const std::size_t local = own.contains(node) ? own.index(node[0], node[1], node[2]) : nodes - 1;

@@ -108,14 +108,13 @@ class Grid {
   /// back to every node.
   double* begin_p2g(const NodeBox& reach);
   /// Disjoint boxes holding every node that may be non-zero since the last begin_p2g: `reach`
-  /// within interior(), and the exchange's shell (every node of ghosted() outside interior()).
+  /// within the interior (the owned nodes no exchange writes: owned() without the ghost-width
+  /// layer along each face that has a neighbouring rank; on one rank ghosted() itself), and the
+  /// exchange's shell (every node of ghosted() outside the interior).
   const std::vector<NodeBox>& written() const { return written_; }
   /// The nodes of the stencils of n particles at x (dim coordinates each): the box of their
   /// owner nodes widened by the spline's ghost width, clipped to ghosted(). Empty if n = 0.
   NodeBox reach_of(const double* x, std::size_t n) const;
-  /// The owned nodes that no exchange writes: owned() without the ghost-width layer along each
-  /// face that has a neighbouring rank. On one rank, ghosted() itself.
-  const NodeBox& interior() const { return interior_; }
   /// Sum ghost contributions into their owners (DMLocalToGlobal, ADD_VALUES); returns the
   /// owned array (dof per owned node) for the grid update and boundary conditions.
   double* scatter_add();
@@ -182,6 +181,7 @@ class Grid {
 
  private:
   void build_ghost_sf();
+  void zero_written(double* local);
 
   MPI_Comm comm_;
   int rank_ = 0;
@@ -193,7 +193,6 @@ class Grid {
   bool local_complete_ = false;  // exchange_sums() ran since begin_p2g(): no gather() exchange
   std::vector<NodeBox> written_;  // see written(); ghosted_ alone until a begin_p2g(reach)
   std::vector<NodeBox> shell_;    // difference(ghosted_, interior_)
-  void zero_written(double* local);
   PetscSF ghost_sf_ = nullptr;   // leaves: this rank's ghost nodes; roots: their owners' local nodes
   MPI_Datatype node_type_ = MPI_DATATYPE_NULL;  // one node: dof doubles
   double dx_, inv_dx_;
@@ -202,7 +201,7 @@ class Grid {
   int pad_, dof_;
   std::array<PetscInt, 3> nodes_{1, 1, 1};
   std::array<PetscInt, 3> procs_{1, 1, 1};
-  NodeBox owned_, ghosted_, interior_;
+  NodeBox owned_, ghosted_, interior_;  // interior_: see written()
   Ranges ranges_;
   std::array<std::vector<int>, 3> node_to_proc_;  // per axis: node index -> process coordinate
   std::vector<int> neighbours_;

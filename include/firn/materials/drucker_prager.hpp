@@ -370,9 +370,8 @@ struct DruckerPrager {
 
   /// project_spatial() once the strain E = spatial_hencky(F) is known (det = det F); false
   /// (nothing changed) where the exponential's series declines: take project_principal().
-  /// Out of line: one compiled copy for every caller (project(), project_batch()), so that the
-  /// same strain maps to the same F bit for bit wherever it is called from (inlined copies may
-  /// fuse their multiply-adds differently).
+  /// Out of line, as project_spatial() (its only caller). project_batch() does these steps on
+  /// its lanes and shares apply_return(), the part that changes F.
   [[gnu::noinline]] bool project_on_strain(Mat<dim>& F, double det, Mat<dim> E, double& plastic, double& gain, double dt) const {
     const double vc = volume_correction ? gain : 0.0;
     const double tr_trial = E.trace(), tr = tr_trial + vc;  // the corrected trial strain's trace
